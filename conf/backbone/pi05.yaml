@@ -1,0 +1,7 @@
+# The reference π0.5: SigLIP So400m/14 at 224 px + Gemma 2B + Gemma 300M action expert.
+size: pi05
+image_size: 224
+action_horizon: 10
+attn_implementation: sdpa
+gradient_checkpointing: true
+loss_over_padded_dims: false

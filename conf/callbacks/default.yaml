@@ -1,0 +1,19 @@
+model_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: "step_{step:06d}"
+  auto_insert_metric_name: false
+  every_n_train_steps: 100
+  save_last: true
+  save_top_k: -1
+ssl_terms:
+  _target_: callbacks.SSLTermsMonitor
+  every_n_steps: ${trainer.log_every_n_steps}
+run_artifacts:
+  _target_: callbacks.SaveRunArtifacts
+lr_monitor:
+  _target_: lightning.pytorch.callbacks.LearningRateMonitor
+  logging_interval: step
+progress_bar:
+  _target_: lightning.pytorch.callbacks.TQDMProgressBar
+  refresh_rate: 5

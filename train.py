@@ -1,0 +1,26 @@
+"""Train τ (or π0.5 / an ablation):  python train.py [group=option ...] [key=value ...]
+
+Examples:  python train.py                      # tiny τ on the embedded default data, CPU
+           python train.py ssl.view=wrist
+           python train.py -m ablation=full,no_action_seq,no_ssl,no_tactile
+           python train.py experiment=tau_wrist data.root=/data/tacaura
+"""
+
+import hydra
+from omegaconf import DictConfig
+
+from tau.conf import register_resolvers
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    from tau.train import train
+
+    metrics, _ = train(cfg)
+    metric = cfg.get("optimized_metric")
+    return metrics.get(metric) if metric else None
+
+
+if __name__ == "__main__":
+    register_resolvers()
+    main()
