@@ -1,8 +1,8 @@
 """Saves the resolved run config and the data statistics beside every checkpoint.
 
 A checkpoint directory then holds everything needed to rebuild and run the policy on new data:
-`config.yaml` (resolved), `norm_stats.json` (quantile stats of state/actions, π0.5's format) and
-`tau_stats.json` (tactile scales, c̄). The same payload is embedded in each .ckpt under "tau_run",
+`config.yaml` (resolved), `norm_stats.json` (the data set's LeRobot stats.json: quantiles, mean,
+std of every feature) and `tau_stats.json` (tactile scales, c̄ per offset). The same payload is embedded in each .ckpt under "tau_run",
 so a copied checkpoint alone is self-describing.
 """
 
@@ -30,10 +30,11 @@ class SaveRunArtifacts(L.Callback):
 
     def _payload(self, trainer: L.Trainer) -> dict:
         dm = trainer.datamodule
+        has_stats = dm is not None and getattr(dm, "reader", None) is not None
         return {
             "config": self.run_config,
-            "norm_stats": getattr(dm, "norm_stats_dict", lambda: None)() if dm is not None else None,
-            "tau_stats": getattr(dm, "tau_stats_dict", lambda: None)() if dm is not None else None,
+            "norm_stats": dm.stats if has_stats else None,
+            "tau_stats": dm.tau_stats if has_stats else None,
         }
 
     def _write(self, trainer: L.Trainer) -> None:

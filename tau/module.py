@@ -15,10 +15,11 @@ import functools
 import lightning as L
 import torch
 
+from datamodules.stats import Normalizer
 from tau.metrics import MaskedActionMSE
 from tau.model import TauConfig, TauModel, build_dataclass
 
-FLOW_TIME_BUCKETS = (0.0, 0.25, 0.5, 0.75, 1.0)
+ACTION_KEY, STATE_KEY = "action", "observation.state"
 
 
 def step_generator(seed: int, step: int, rank: int, device: torch.device) -> torch.Generator:
@@ -40,6 +41,8 @@ class TauModule(L.LightningModule):
         optimizer: functools.partial,
         scheduler: functools.partial | None = None,
         norm_stats: dict | None = None,
+        action_mean: list[float] | None = None,
+        tactile_scale: list[float] | None = None,
         cbar: list[float] | None = None,
         seed: int = 0,
         val_num_steps: int = 10,
@@ -52,15 +55,16 @@ class TauModule(L.LightningModule):
         bcfg = self.model.backbone.config
         self.val_mse = MaskedActionMSE(bcfg.action_horizon, bcfg.action_dim)
         self.val_mse_mean = MaskedActionMSE(bcfg.action_horizon, bcfg.action_dim)
-        self.register_buffer("action_mean_normalized", self._normalized_action_mean(norm_stats, bcfg.action_dim), persistent=False)
+        self.normalizer = Normalizer.from_dict(norm_stats) if norm_stats else None
+        if self.normalizer is not None:
+            self.normalizer.check_dim(ACTION_KEY, bcfg.action_dim)
+        self.register_buffer("action_mean_normalized", self._normalized_action_mean(action_mean, bcfg.action_dim), persistent=False)
 
-    @staticmethod
-    def _normalized_action_mean(norm_stats: dict | None, action_dim: int) -> torch.Tensor:
+    def _normalized_action_mean(self, action_mean: list[float] | None, action_dim: int) -> torch.Tensor:
         """The mean predictor's output in normalized units (a baseline for the action MSE)."""
-        if not norm_stats or "actions" not in norm_stats:
+        if action_mean is None or self.normalizer is None:
             return torch.zeros(action_dim)
-        s = {k: torch.tensor(v, dtype=torch.float32) for k, v in norm_stats["actions"].items()}
-        return (s["mean"] - s["q01"]) / (s["q99"] - s["q01"] + 1e-6) * 2 - 1
+        return self.normalizer.normalize(ACTION_KEY, torch.tensor(action_mean, dtype=torch.float32))
 
     # ------------------------------------------------------------------ training
     def _noise_and_time(self, batch: dict, step: int, rank: int):

@@ -72,8 +72,17 @@ def build_datamodule(cfg: DictConfig):
 
 
 def build_module(cfg: DictConfig, dm):
-    offsets = list(cfg.ssl.offsets)
-    return hydra.utils.instantiate(cfg.model, norm_stats=dm.norm_stats_dict(), cbar=dm.cbar(offsets))
+    """The LightningModule with the data statistics it must carry (saved in its hyper-parameters)."""
+    if cfg.data.tactile_size != cfg.backbone.image_size:
+        raise ValueError(f"data.tactile_size={cfg.data.tactile_size} must equal backbone.image_size={cfg.backbone.image_size}: "
+                         "the touch encoder is a copy of the vision tower (same patch grid and position embeddings)")
+    return hydra.utils.instantiate(
+        cfg.model,
+        norm_stats=dm.normalizer.to_dict(),
+        action_mean=list(dm.stats["action"]["mean"]),
+        tactile_scale=list(dm.tau_stats["tactile_scale"]),
+        cbar=dm.cbar(list(cfg.ssl.offsets)),
+    )
 
 
 def train(cfg: DictConfig) -> tuple[dict, dict]:

@@ -1,4 +1,5 @@
 _target_: tau.module.TauModule
+_convert_: all
 model:
   backbone: ${backbone}
   cameras: ${data.cameras}

@@ -1,4 +1,3 @@
 # The only place (with hydra/) that uses ${hydra:...}; everything else refers to paths.*.
-root_dir: ${hydra:runtime.cwd}
 output_dir: ${hydra:runtime.output_dir}
 cache_dir: ${oc.env:XDG_CACHE_HOME,${oc.env:HOME}/.cache}/tau

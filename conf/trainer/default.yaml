@@ -12,3 +12,4 @@ devices: 1
 precision: 32-true
 use_distributed_sampler: false   # datamodules' sampler shards by rank itself (resumable mid-epoch)
 enable_progress_bar: true
+fast_dev_run: false

@@ -1,0 +1,100 @@
+"""Every config composes and instantiates; every experiment and ablation runs one step."""
+
+import hydra
+import pytest
+from omegaconf import OmegaConf
+
+from tau.ssl import VIEWS
+from tau.train import train
+from tests.framework.conftest import CONF_DIR, EXPERIMENTS, compose_train
+
+FAST = ["trainer.fast_dev_run=true", "test_after_fit=false"]
+TINY = ["backbone=tiny", "data=synthetic", "trainer=cpu", "optim=quick"]
+
+
+def test_there_is_an_experiment_per_tau_row_of_tables_1_and_2():
+    assert set(EXPERIMENTS) >= {"tau_wrist", "tau_front", "tau_dual", "tau_wrist_no_action_seq",
+                                "tau_wrist_no_ssl", "tau_wrist_no_tactile"}
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiment_composes_to_the_paper_recipe(experiment, tmp_path):
+    cfg = compose_train([f"experiment={experiment}", "data.root=/unused"], tmp_path)
+    assert cfg.backbone.size == "pi05" and cfg.optim.lr == 5e-5 and cfg.optim.warmup_steps == 10000
+    assert cfg.trainer.max_steps == 30000 and cfg.trainer.precision == "bf16-mixed"
+    assert cfg.ssl.weight == 0.3 and cfg.ssl.w_min == 0.2 and cfg.ssl.w_max == 5.0
+    OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiment_runs_one_step_on_tiny(experiment, tmp_path, tiny_root):
+    cfg = compose_train([f"experiment={experiment}", *TINY, *FAST], tmp_path, tiny_root)
+    assert cfg.backbone.size == "tiny"  # the command line wins over the experiment's defaults
+    metrics, objects = train(cfg)
+    assert objects["trainer"].global_step == 1
+    assert metrics["train/loss"] > 0
+
+
+@pytest.mark.parametrize("ablation", ["full", "no_action_seq", "no_ssl", "no_tactile"])
+def test_ablation_runs_one_step(ablation, tmp_path, tiny_root):
+    cfg = compose_train([f"ablation={ablation}", *FAST], tmp_path, tiny_root)
+    metrics, objects = train(cfg)
+    model = objects["model"].model
+    assert (model.ssl is not None) == (ablation in ("full", "no_action_seq"))
+    assert (model.tactile is not None) == (ablation != "no_tactile")
+    assert ("train/ssl" in metrics) == (model.ssl is not None)
+
+
+@pytest.mark.parametrize("view", sorted(VIEWS))
+def test_view_sets_the_supervision_cameras(view, tmp_path):
+    cfg = compose_train([f"ssl.view={view}"], tmp_path)
+    assert list(cfg.data.target_cameras) == list(VIEWS[view])
+
+
+def test_model_pi05_is_tau_without_touch(tmp_path, tiny_root):
+    cfg = compose_train(["model=pi05", *FAST], tmp_path, tiny_root)
+    _, objects = train(cfg)
+    assert objects["model"].model.tactile is None and objects["model"].model.ssl is None
+
+
+@pytest.mark.parametrize("group,option", [("trainer", o) for o in ("cpu", "gpu", "ddp", "fsdp")]
+                         + [("logger", o) for o in ("csv", "wandb", "tensorboard", "many")]
+                         + [("callbacks", o) for o in ("default", "ema")] + [("backbone", o) for o in ("tiny", "small", "pi05")])
+def test_group_option_composes_and_instantiates(group, option, tmp_path):
+    if option == "tensorboard":
+        pytest.importorskip("tensorboard", reason="optional extra: pip install -e .[tensorboard]")
+    cfg = compose_train([f"{group}={option}"], tmp_path)
+    node = cfg[group]
+    if group == "trainer" and option in ("ddp", "fsdp"):
+        strategy = hydra.utils.instantiate(node.strategy)
+        assert type(strategy).__name__ == {"ddp": "DDPStrategy", "fsdp": "FSDPStrategy"}[option]
+    elif group in ("logger", "callbacks"):
+        objs = [hydra.utils.instantiate(v) for v in node.values()]
+        assert objs
+    elif group == "backbone":
+        from tau.model import build_backbone_config
+
+        assert build_backbone_config(OmegaConf.to_container(node, resolve=True)).image_size == node.image_size
+
+
+def test_wandb_is_offline_unless_the_user_opts_in(tmp_path):
+    cfg = compose_train(["logger=wandb"], tmp_path)
+    assert cfg.logger.wandb.offline is True
+
+
+def test_slurm_launcher_config_composes(tmp_path):
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    cfg = compose_train(["hydra/launcher=slurm"], tmp_path, hydra_node=True)
+    assert cfg.hydra.launcher.gpus_per_node == 1
+    assert "submitit" in cfg.hydra.launcher._target_.lower()
+
+
+def test_unknown_ablation_fails_loudly(tmp_path, tiny_root):
+    cfg = compose_train(["ablation=no_touch", *FAST], tmp_path, tiny_root)
+    with pytest.raises(Exception, match="ablation"):
+        train(cfg)
+
+
+def test_conf_tree_has_the_groups_of_the_design():
+    for group in ("model", "backbone", "data", "trainer", "logger", "callbacks", "experiment", "paths", "hydra", "optim", "debug"):
+        assert (CONF_DIR / group).is_dir(), group

@@ -1,0 +1,119 @@
+"""Slow tier: real `python train.py` processes — fit, kill -9 + resume, multirun + notebook, DDP."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow
+
+
+def _train_cmd(*overrides: str) -> list[str]:
+    return [sys.executable, str(REPO / "train.py"), *overrides]
+
+
+def _run(cmd: list[str], cwd: Path, timeout: int = 900) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "HYDRA_FULL_ERROR": "1"}
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
+    return proc
+
+
+def _metrics(run_dir: Path) -> pd.DataFrame:
+    return pd.read_csv(run_dir / "csv" / "metrics.csv")
+
+
+def _train_losses(run_dir: Path) -> pd.Series:
+    m = _metrics(run_dir)[["step", "train/loss"]].dropna()
+    return m.set_index("step")["train/loss"]
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory) -> Path:
+    from datamodules.testing import write_tiny_dataset
+
+    return write_tiny_dataset(tmp_path_factory.mktemp("e2e") / "tiny", lengths=(14, 12, 16, 13, 15, 12))
+
+
+def test_resume_after_kill_9_continues_the_same_trajectory(tmp_path, data_root):
+    common = [f"data.root={data_root}", "data.synthetic_if_missing=false", "data.batch_size=2",
+              "trainer.max_steps=12", "trainer.log_every_n_steps=1", "trainer.val_check_interval=100",
+              "callbacks.model_checkpoint.every_n_train_steps=3", "test_after_fit=false"]
+    _run(_train_cmd(*common, f"hydra.run.dir={tmp_path / 'reference'}"), tmp_path)
+    reference = _train_losses(tmp_path / "reference")
+    assert list(reference.index) == list(range(12))
+
+    # The same command in its default (timestamped) run dir, killed with SIGKILL after a checkpoint.
+    proc = subprocess.Popen(_train_cmd(*common), cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    ckpt = None
+    while time.time() < deadline and ckpt is None:
+        found = sorted((tmp_path / "outputs").glob("train/runs/*/checkpoints/step_000006.ckpt"))
+        ckpt = found[0] if found else None
+        time.sleep(0.2)
+    assert ckpt is not None, "no checkpoint appeared"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_dir = ckpt.parent.parent
+    last = torch.load(killed_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    resumed_at = last["global_step"]
+    assert 6 <= resumed_at < 12, f"killed too late (step {resumed_at}); the test needs a mid-run kill"
+
+    # Rerun the same command with ckpt_path=last: it finds the killed run and continues.
+    _run(_train_cmd(*common, "ckpt_path=last"), tmp_path)
+    runs = sorted((tmp_path / "outputs" / "train" / "runs").iterdir())
+    resumed = _train_losses(runs[-1])
+    assert resumed.index.min() == resumed_at and resumed.index.max() == 11
+    pd.testing.assert_series_equal(resumed, reference.loc[resumed.index], rtol=1e-5, atol=1e-6)
+
+
+def test_default_command_fits_far_below_the_mean_predictor(tmp_path):
+    """`python train.py` on the embedded default data set: the acceptance run of the quick start."""
+    proc = _run(_train_cmd(f"hydra.run.dir={tmp_path / 'run'}", f"paths.cache_dir={tmp_path / 'cache'}"), tmp_path, timeout=1500)
+    m = _metrics(tmp_path / "run")
+    mse = m["val/action_mse"].dropna().iloc[-1]
+    baseline = m["val/action_mse_mean_predictor"].dropna().iloc[-1]
+    assert mse < 0.5 * baseline, f"val action MSE {mse:.4f} vs mean predictor {baseline:.4f}\n{proc.stdout[-2000:]}"
+    assert (tmp_path / "run" / "checkpoints" / "last.ckpt").exists()
+    assert (tmp_path / "run" / "checkpoints" / "config.yaml").exists()
+    assert (tmp_path / "run" / "checkpoints" / "tau_stats.json").exists()
+
+
+def test_multirun_ablations_and_the_notebook(tmp_path, data_root):
+    import nbformat
+    from nbclient import NotebookClient
+
+    sweep = tmp_path / "sweep"
+    _run(_train_cmd("-m", "ablation=full,no_action_seq,no_ssl,no_tactile", f"data.root={data_root}",
+                    "data.synthetic_if_missing=false", "data.batch_size=2", "trainer.max_steps=4",
+                    "trainer.log_every_n_steps=1", "trainer.val_check_interval=2", "trainer.limit_val_batches=1",
+                    f"hydra.sweep.dir={sweep}"), tmp_path)
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and (p / "csv").exists())
+    assert len(jobs) == 4
+    nb = nbformat.read(REPO / "notebooks" / "analyze_runs.ipynb", as_version=4)
+    os.environ["TAU_RUN_DIR"] = str(sweep)
+    try:
+        NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    finally:
+        del os.environ["TAU_RUN_DIR"]
+    summary = nb.cells[-1].outputs[-1]["data"]["text/plain"]
+    for variant in ("τ-Wrist", "w/o Action Seq.", "w/o SSL", "π0.5"):
+        assert variant in summary
+    assert (sweep / "loss_curves.png").exists() and (sweep / "ssl_terms.png").exists()
+
+
+def test_ddp_two_cpu_processes(tmp_path, data_root):
+    run = tmp_path / "ddp"
+    _run(_train_cmd("trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2", "trainer.precision=32-true",
+                    "trainer.max_steps=3", "trainer.log_every_n_steps=1", "trainer.val_check_interval=3",
+                    "trainer.limit_val_batches=1", f"data.root={data_root}", "data.synthetic_if_missing=false",
+                    "data.batch_size=2", "test_after_fit=false", f"hydra.run.dir={run}"), tmp_path)
+    ckpt = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert ckpt["global_step"] == 3
