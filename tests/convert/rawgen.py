@@ -1,0 +1,69 @@
+"""Raw episodes with known clocks and index-encoded content, so the alignment can be read back."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from datamodules.raw import RawEpisodeMeta, write_raw_episode
+
+HOST = 1000.0  # host-monotonic clock at the recording start
+RATES = {"cameras/front": 15, "tactile/left": 40, "tactile/right": 40, "robot/joint_state": 100,
+         "robot/leader_joints": 100}
+TACTILE_HW = (8, 8)
+
+
+def clock(rng, rate, start, duration, jitter=0.1, drop=()):
+    n = int(duration * rate)
+    ts = start + np.arange(n) / rate + rng.uniform(-jitter, jitter, n) / rate
+    return np.delete(ts, list(drop))
+
+
+def camera_frame(i: int) -> np.ndarray:
+    """Flat colour that survives lossy video (errors < 8 levels): red = 16 (i % 16), green = 16 (i // 16)."""
+    return np.broadcast_to(np.array([16 * (i % 16), 16 * (i // 16), 128], np.uint8), (16, 16, 3)).copy()
+
+
+def camera_index(image: np.ndarray) -> np.ndarray:
+    """Inverse of camera_frame for decoded frames (..., H, W, 3) -> (...) frame indices."""
+    centre = image[..., 8, 8, :].astype(float)
+    return (np.round(centre[..., 0] / 16) + 16 * np.round(centre[..., 1] / 16)).astype(int)
+
+
+def joint_values(t: np.ndarray, offset: float) -> np.ndarray:
+    return np.stack([(t - HOST) * (d + 1) + offset for d in range(8)], axis=1).astype(np.float64)  # (N, 8)
+
+
+def make_episode(root: Path, name: str, seed: int = 0, duration: float = 1.9, latency=None, drop=None,
+                 starts=None, ends_early=None, task: str | None = None) -> dict:
+    """Write one episode; returns {stream: host timestamps} and the latencies used."""
+    rng = np.random.default_rng(seed)
+    latency = latency or {}
+    drop, starts, ends_early = drop or {}, starts or {}, ends_early or {}
+    ts = {s: HOST + clock(rng, r, starts.get(s, rng.uniform(0, 0.1)), duration - ends_early.get(s, 0.0),
+                          drop=drop.get(s, ())) for s, r in RATES.items()}
+    front = np.stack([camera_frame(i) for i in range(len(ts["cameras/front"]))])
+    tactile = {s: (np.stack([np.full((3, *TACTILE_HW), i, np.float16) for i in range(len(ts[f"tactile/{s}"]))]),
+                   ts[f"tactile/{s}"]) for s in ("left", "right")}
+    events = {s: t - latency.get(s, 0.0) for s, t in ts.items()}
+    meta = RawEpisodeMeta(cameras=("front",), tactile=("left", "right"), latency_s=dict(latency), task=task)
+    write_raw_episode(root / name, meta, {"front": (front, ts["cameras/front"])}, tactile,
+                      (joint_values(events["robot/joint_state"], 0.0), ts["robot/joint_state"]),
+                      (joint_values(events["robot/leader_joints"], 0.5), ts["robot/leader_joints"]))
+    return {"host": ts, "events": events}
+
+
+def brute_force_alignment(events: dict[str, np.ndarray], fps: int, tol_periods: float = 1.5):
+    """Grid and latest-frame indices by explicit loops (independent of datamodules.sync)."""
+    start = max(float(e[0]) for e in events.values())
+    end = min(float(e[-1]) for e in events.values())
+    grid = []
+    while start + len(grid) / fps <= end + 1e-9:
+        grid.append(start + len(grid) / fps)
+    index, gaps = {}, {}
+    for s, ev in events.items():
+        tol = tol_periods * float(np.median(np.diff(ev)))
+        index[s] = [max(i for i in range(len(ev)) if ev[i] <= t + 1e-9) for t in grid]
+        gaps[s] = sum(t - ev[i] > tol for t, i in zip(grid, index[s]))
+    return np.array(grid), index, gaps
