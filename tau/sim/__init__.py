@@ -1,0 +1,21 @@
+"""TacAura-Sim: the paper's four contact-rich tasks in MuJoCo (4.0 series) with simulated
+vision-based tactile sensors, scripted privileged experts, data collection and closed-loop evaluation.
+
+    from tau.sim import EnvConfig, TacAuraEnv
+    env = TacAuraEnv(EnvConfig(task="usb_insertion"))
+    obs = env.reset(seed=0); obs, info = env.step(action)   # action (8,) = 7 joint targets + gripper width
+
+See tau/sim/README.md for the tactile model, the latent factors and the stage thresholds.
+"""
+
+import os
+
+# mujoco picks its GL backend when it is first imported, so the headless default has to be set
+# before that; a user's MUJOCO_GL (egl, osmesa, glfw) always wins.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from tau.sim.env import EnvConfig, TacAuraEnv  # noqa: E402
+from tau.sim.tactile import TactileConfig  # noqa: E402
+from tau.sim.tasks import TASK_NAMES, VARIANTS  # noqa: E402
+
+__all__ = ["EnvConfig", "TacAuraEnv", "TactileConfig", "TASK_NAMES", "VARIANTS"]

@@ -1,0 +1,309 @@
+"""Scripted-expert data collection: a τ (LeRobot v3) data set at 10 Hz, or raw multi-rate recordings.
+
+    python -m tau.sim.collect task=plug_insertion episodes=100 out=DIR [seed=0 image_size=128 variant=nominal]
+    python -m tau.sim.collect task=all episodes=20 out=DIR workers=2  # the four tasks in one data set
+    python -m tau.sim.collect task=usb_insertion episodes=5 out=RAW_DIR --raw
+
+Frame t holds the observation at t, the action sent at t, and `stage` = the number of stages latched
+before t (0 = none, 1 = Grasp/Pick reached, 2 = Align/Contact, 3 = done). Only successful expert
+episodes are kept (the paper's 100 demonstrations per task are successful ones); a failed seed is
+skipped and the next seed is tried, so episode i is not always seed + i (meta/tau_sim.json lists
+the seeds).
+
+`--raw` emits what real recorders would (datamodules/raw.py format): cameras at 15 FPS, tactile at
+40 FPS, joint state and leader (commanded) joints at 100 Hz, each stream starting at its own random
+offset, with timestamp jitter and a host-clock epoch, for the converter's end-to-end tests.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tau.sim.env import EnvConfig, TacAuraEnv
+from tau.sim.experts import ExpertConfig, make_expert
+from tau.sim.tactile import PADS, TactileConfig
+from tau.sim.tasks import TASK_NAMES, VARIANTS, task_class
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """Args:
+    task: one of the four task names, a comma list, or "all".
+    episodes: successful episodes per task.
+    out: output directory (data set root, or raw directory with --raw).
+    seed: first episode seed; image_size: square camera resolution; tactile_height/width: taxel grid.
+    tail_steps: frames kept after the final stage is reached.
+    raw: write raw multi-rate recordings instead of the 10 Hz data set.
+    workers: rollout processes (the result does not depend on it).
+    """
+
+    task: str = "plug_insertion"
+    episodes: int = 100
+    out: str = ""
+    seed: int = 0
+    image_size: int = 128
+    tactile_height: int = 24
+    tactile_width: int = 32
+    variant: str = "nominal"
+    expert_noise: bool = True
+    tail_steps: int = 3
+    raw: bool = False
+    overwrite: bool = False
+    workers: int = 1
+
+    def __post_init__(self):
+        if not self.out:
+            raise ValueError("CollectConfig.out: give an output directory (out=DIR)")
+        if self.episodes < 1:
+            raise ValueError(f"CollectConfig.episodes={self.episodes}; expected >= 1")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"CollectConfig.variant={self.variant!r}; expected one of {VARIANTS}")
+        for t in self.tasks:
+            if t not in TASK_NAMES:
+                raise ValueError(f"CollectConfig.task: unknown task {t!r}; expected {TASK_NAMES} or 'all'")
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        return TASK_NAMES if self.task == "all" else tuple(t for t in self.task.split(",") if t)
+
+
+def rollout(env: TacAuraEnv, seed: int, expert_cfg: ExpertConfig, tail_steps: int = 3) -> tuple[list[dict], dict]:
+    """One expert episode; returns (frames [{obs, action, stage}], last info)."""
+    obs = env.reset(seed)
+    expert = make_expert(env, expert_cfg, seed)
+    frames, stage, tail, info = [], 0, 0, {"success": False}
+    for _ in range(env.max_steps):
+        action = expert.act()
+        frames.append({"obs": obs, "action": action, "stage": stage})
+        obs, info = env.step(action)
+        stage = info["stage"]
+        if info["success"]:
+            tail += 1
+        if tail > tail_steps or expert.done:
+            break
+    return frames, info
+
+
+def _frame_record(f: dict, cameras) -> dict:
+    obs = f["obs"]
+    out = {f"observation.images.{c}": obs["images"][c] for c in cameras}
+    out.update({f"observation.tactile.{p}": obs["tactile"][p].astype(np.float16) for p in PADS},
+               **{"observation.state": obs["state"].astype(np.float32), "action": f["action"].astype(np.float32),
+                  "stage": np.int64(f["stage"])})
+    return out
+
+
+_WORKER_ENVS: dict = {}
+
+
+def _rollout_records(args: tuple, env: TacAuraEnv | None = None) -> tuple[int, list[dict], dict]:
+    """One seed -> (seed, frame records, info); a worker process builds its env once per config."""
+    env_cfg, seed, noise, tail = args
+    if env is None:
+        env = _WORKER_ENVS.get(env_cfg)
+        if env is None:
+            env = _WORKER_ENVS[env_cfg] = TacAuraEnv(env_cfg)
+    frames, info = rollout(env, seed, ExpertConfig(noise=noise), tail)
+    records = [_frame_record(f, env_cfg.cameras) for f in frames] if info["success"] else []
+    return seed, records, {"success": info["success"], "latent": info["latent"]}
+
+
+def _episodes_in_seed_order(env_cfg: EnvConfig, cfg: CollectConfig):
+    """Rollouts for seeds cfg.seed, cfg.seed + 1, ... in order (in `workers` processes when > 1), so
+    the data set does not depend on the number of workers."""
+    seeds = iter(range(cfg.seed, cfg.seed + 100 * cfg.episodes + 100))
+    if cfg.workers <= 1:
+        env = TacAuraEnv(env_cfg)
+        try:
+            for seed in seeds:
+                yield _rollout_records((env_cfg, seed, cfg.expert_noise, cfg.tail_steps), env)
+        finally:
+            env.close()
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=mp.get_context("spawn")) as pool:
+        while True:
+            batch = [(env_cfg, next(seeds), cfg.expert_noise, cfg.tail_steps) for _ in range(2 * cfg.workers)]
+            yield from pool.map(_rollout_records, batch)
+
+
+def collect(cfg: CollectConfig) -> Path:
+    """Write the data set (or raw recordings); returns its path."""
+    if cfg.raw:
+        return collect_raw(cfg)
+    from datamodules.format import DatasetWriter, tau_features
+
+    tactile = TactileConfig(height=cfg.tactile_height, width=cfg.tactile_width)
+    env_cfgs = [EnvConfig(task=t, variant=cfg.variant, image_size=cfg.image_size, tactile=tactile) for t in cfg.tasks]
+    tact = env_cfgs[0].tactile
+    features = tau_features(cameras={c: (cfg.image_size, cfg.image_size) for c in env_cfgs[0].cameras},
+                            tactile_shape=(3, tact.height, tact.width))
+    writer = DatasetWriter.create(cfg.out, fps=int(env_cfgs[0].control_hz), features=features,
+                                  robot_type="franka_fr3", overwrite=cfg.overwrite)
+    log = {"config": asdict(cfg), "episodes": [], "failed_seeds": {}}
+    try:
+        for task, env_cfg in zip(cfg.tasks, env_cfgs):
+            kept, failed = 0, []
+            instruction = task_class(task).instruction
+            for seed, records, info in _episodes_in_seed_order(env_cfg, cfg):
+                if info["success"]:
+                    for rec in records:
+                        writer.add_frame(rec, task=instruction)
+                    ep = writer.save_episode()
+                    log["episodes"].append({"episode_index": ep, "task": task, "seed": seed, "length": len(records),
+                                            "latent": info["latent"]})
+                    kept += 1
+                else:
+                    failed.append(seed)
+                if kept == cfg.episodes:
+                    break
+                if len(failed) > max(5, cfg.episodes // 2):
+                    raise RuntimeError(f"collect {task}: the expert failed on seeds {failed}; "
+                                       f"more than half of the attempts")
+            log["failed_seeds"][task] = failed
+        root = writer.finalize()
+    except BaseException:
+        writer.abort()
+        raise
+    (root / "meta" / "tau_sim.json").write_text(json.dumps(log, indent=1) + "\n")
+    return root
+
+
+# ------------------------------------------------------------------------------------------- raw
+@dataclass(frozen=True)
+class RawRates:
+    camera_fps: float = 15.0
+    tactile_fps: float = 40.0
+    joint_hz: float = 100.0
+    max_start_offset_s: float = 0.3  # devices start at different times
+    jitter_s: float = 0.002  # host timestamp jitter (std)
+    epoch_s: float = 5000.0  # host monotonic clock at sim time 0
+
+
+class RawRecorder:
+    """Samples env streams at their native rates from the env's substep hook."""
+
+    def __init__(self, env: TacAuraEnv, rng: np.random.Generator, cameras: tuple[str, ...],
+                 rates: RawRates = RawRates()):
+        self.env, self.rng, self.rates = env, rng, rates
+        self.streams = [f"cameras/{c}" for c in cameras] + [f"tactile/{p}" for p in PADS] + \
+                       ["robot/joint_state", "robot/leader_joints"]
+        period = {s: 1.0 / (rates.camera_fps if s.startswith("cameras") else
+                            rates.tactile_fps if s.startswith("tactile") else rates.joint_hz) for s in self.streams}
+        self.period = period
+        self.offset = {s: rng.uniform(0, rates.max_start_offset_s) for s in self.streams}
+        self.next_t: dict[str, float] | None = None  # set at the first substep (sim time of the episode start)
+        self.values = {s: [] for s in self.streams}
+        self.stamps = {s: [] for s in self.streams}
+        self.action = None
+
+    def __call__(self, env: TacAuraEnv) -> None:
+        t = env.data.time
+        if self.next_t is None:
+            self.next_t = {s: t + o for s, o in self.offset.items()}
+        for s in self.streams:
+            if t + 1e-9 < self.next_t[s]:
+                continue
+            self.next_t[s] += self.period[s]
+            if s.startswith("cameras"):
+                v = env.render(s.split("/")[1])
+            elif s.startswith("tactile"):
+                v = env.tactile.read()[s.split("/")[1]].astype(np.float16)
+            elif s == "robot/joint_state":
+                v = env.state()
+            else:
+                v = np.asarray(env.last_cmd if self.action is None else self.action, np.float32)
+            self.values[s].append(v)
+            # jitter bounded to 30 % of the period so a stream's stamps stay strictly increasing
+            jitter = np.clip(self.rates.jitter_s * self.rng.standard_normal(), -0.3 * self.period[s], 0.3 * self.period[s])
+            self.stamps[s].append(self.rates.epoch_s + t + jitter)
+
+    def streams_out(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        out = {}
+        for s in self.streams:
+            out[s] = (np.stack(self.values[s]), np.asarray(self.stamps[s], np.float64))
+        return out
+
+
+def collect_raw(cfg: CollectConfig) -> Path:
+    from datamodules.raw import RawEpisodeMeta, write_raw_episode
+
+    root = Path(cfg.out)
+    root.mkdir(parents=True, exist_ok=True)
+    tasks_json = {}
+    for task in cfg.tasks:
+        # the env renders nothing at 10 Hz; the recorder renders each camera at its own 15 FPS clock
+        env = TacAuraEnv(EnvConfig(task=task, variant=cfg.variant, image_size=cfg.image_size, cameras=(),
+                                   tactile=TactileConfig(height=cfg.tactile_height, width=cfg.tactile_width)))
+        env_cams = EnvConfig().cameras
+        seed, kept = cfg.seed, 0
+        while kept < cfg.episodes and seed < cfg.seed + 3 * cfg.episodes + 5:
+            rec = RawRecorder(env, np.random.default_rng(10_000 + seed), env_cams)
+            env.reset(seed)
+            expert = make_expert(env, ExpertConfig(noise=cfg.expert_noise), seed)
+            env.substep_hook = rec
+            tail, info = 0, {"success": False}
+            for _ in range(env.max_steps):
+                rec.action = expert.act()
+                _, info = env.step(rec.action)
+                tail += info["success"]
+                if tail > cfg.tail_steps or expert.done:
+                    break
+            env.substep_hook = None
+            seed += 1
+            if not info["success"]:
+                continue
+            s = rec.streams_out()
+            name = f"{task}_{kept:04d}"
+            meta = RawEpisodeMeta(cameras=tuple(env_cams), tactile=PADS, task=env.instruction,
+                                  latency_s={f"cameras/{c}": 0.03 for c in env_cams} | {f"tactile/{p}": 0.01 for p in PADS})
+            write_raw_episode(root / name, meta, cameras={c: s[f"cameras/{c}"] for c in env_cams},
+                              tactile={p: s[f"tactile/{p}"] for p in PADS}, joint_state=s["robot/joint_state"],
+                              leader_joints=s["robot/leader_joints"], camera_fps=int(rec.rates.camera_fps))
+            tasks_json[name] = env.instruction
+            kept += 1
+        env.close()
+    (root / "tasks.json").write_text(json.dumps(tasks_json, indent=1) + "\n")
+    return root
+
+
+# ------------------------------------------------------------------------------- cached default
+def ensure_dataset(root, tasks=TASK_NAMES, episodes_per_task: int = 10, seed: int = 0,
+                   image_size: int = 64) -> Path:
+    """The embedded default data set: collected once, reused while its parameters match.
+
+    The parameters are stored in meta/tau_sim.json; a mismatch (or a half-written set, which has
+    no meta/info.json) re-collects with overwrite."""
+    root = Path(root)
+    tasks = tuple(tasks) if not isinstance(tasks, str) else (TASK_NAMES if tasks == "all" else tuple(tasks.split(",")))
+    cfg = CollectConfig(task=",".join(tasks), episodes=episodes_per_task, out=str(root), seed=seed,
+                        image_size=image_size, overwrite=True)
+    marker = root / "meta" / "tau_sim.json"
+    if (root / "meta" / "info.json").exists() and marker.exists():
+        try:
+            stored = json.loads(marker.read_text())["config"]
+            if {**stored, "workers": 1} == {**asdict(cfg), "workers": 1}:
+                return root
+        except (ValueError, KeyError):
+            pass
+    return collect(cfg)
+
+
+def main(argv: list[str] | None = None) -> Path:
+    from tau.sim.cli import parse_kv
+
+    cfg = parse_kv(CollectConfig, sys.argv[1:] if argv is None else argv, flags={"--raw": ("raw", "true")})
+    out = collect(cfg)
+    print(f"wrote {out}")
+    return out
+
+
+if __name__ == "__main__":
+    main()

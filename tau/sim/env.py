@@ -1,0 +1,185 @@
+"""TacAuraEnv: one task, 10 Hz joint-position control over a physics-rate PD loop, 40 Hz tactile.
+
+Action (8,): 7 absolute joint position targets (rad) + gripper width target (m, 0..0.08).
+Within a control step the joint targets are ramped linearly from the previous command to the new one
+over the 40 physics substeps (2.5 ms each), so a 10 Hz command stream moves the arm smoothly.
+Observation: {"images": {camera: uint8 (S, S, 3)}, "tactile": {"left"/"right": float32 (3, H, W) kPa},
+"state": float32 (8,) = joint positions + gripper width}. The tactile map is the latest of the four
+40 Hz frames of the step (a `substep_hook` sees every frame, e.g. for raw 40 FPS recordings).
+info: {"stage": latched stages reached (0..3), "stages": (bool, bool, bool), "success", "time",
+"latent": the task's hidden factors}.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from tau.sim import robot, scene
+from tau.sim.tactile import PADS, TactileConfig, TactileSensor
+from tau.sim.tasks import make_task
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Args:
+    task: plug_insertion | usb_insertion | stamp_press | whiteboard_erasing.
+    variant: nominal | unseen_objects | distractors; variant_index picks one of the two sets.
+    image_size: square camera resolution; cameras: which to render (empty = none, for speed).
+    control_hz: policy rate (paper: 10 Hz); physics runs at 1 / scene.PHYSICS_DT.
+    max_steps: episode length in control steps (None = the task's default).
+    shadows: render the key light's 256-px shadow map (about 3x slower rendering).
+    init_joint_noise: std (rad) of the start pose around the ready pose.
+    """
+
+    task: str = "plug_insertion"
+    variant: str = "nominal"
+    variant_index: int = 0
+    image_size: int = 128
+    cameras: tuple[str, ...] = scene.CAMERAS
+    control_hz: float = 10.0
+    tactile: TactileConfig = field(default_factory=TactileConfig)
+    max_steps: int | None = None
+    shadows: bool = False
+    init_joint_noise: float = 0.03
+
+    def __post_init__(self):
+        bad = [c for c in self.cameras if c not in scene.CAMERAS]
+        if bad:
+            raise ValueError(f"EnvConfig.cameras: unknown {bad}, expected a subset of {scene.CAMERAS}")
+        steps = 1.0 / (self.control_hz * scene.PHYSICS_DT)
+        if abs(steps - round(steps)) > 1e-6:
+            raise ValueError(f"EnvConfig.control_hz={self.control_hz} must divide the physics rate "
+                             f"{1 / scene.PHYSICS_DT:.0f} Hz")
+        per_tactile = 1.0 / (self.tactile.rate_hz * scene.PHYSICS_DT)
+        if abs(per_tactile - round(per_tactile)) > 1e-6:
+            raise ValueError(f"TactileConfig.rate_hz={self.tactile.rate_hz} must divide the physics rate")
+
+
+def _ensure_gl_backend() -> None:
+    """Headless EGL unless the user chose; Mesa llvmpipe rasterizes in the calling thread (its worker
+    threads cost more than they save on 128-px images, and eval runs one env per process)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("LP_NUM_THREADS", "0")
+
+
+class TacAuraEnv:
+    def __init__(self, cfg: EnvConfig = EnvConfig()):
+        self.cfg = cfg
+        self.task = make_task(cfg.task, cfg.variant, cfg.variant_index)
+        self.xml = scene.build_scene_xml(self.task.scene_parts(), shadows=cfg.shadows)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        self.task.bind(self.model)
+        self.tactile = TactileSensor(self.model, cfg.tactile)
+        self.substeps = int(round(1.0 / (cfg.control_hz * scene.PHYSICS_DT)))
+        self.tactile_every = int(round(1.0 / (cfg.tactile.rate_hz * scene.PHYSICS_DT)))
+        self.max_steps = cfg.max_steps or self.task.max_steps
+        self.arm_qadr = np.array([self.model.jnt_qposadr[self.model.joint(n).id] for n in robot.JOINT_NAMES])
+        self.arm_dadr = np.array([self.model.jnt_dofadr[self.model.joint(n).id] for n in robot.JOINT_NAMES])
+        self.finger_qadr = [self.model.jnt_qposadr[self.model.joint(f"finger_{p}").id] for p in PADS]
+        self._renderer = None
+        self.substep_hook: Callable[[TacAuraEnv], None] | None = None  # raw recorder, called every substep
+        self.rng = np.random.default_rng(0)
+        self.last_cmd = np.r_[robot.READY_Q, robot.GRIPPER_MAX_WIDTH]
+
+    @property
+    def instruction(self) -> str:
+        return self.task.instruction
+
+    @property
+    def renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            _ensure_gl_backend()
+            self._renderer = mujoco.Renderer(self.model, self.cfg.image_size, self.cfg.image_size)
+        return self._renderer
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ---- episode ----------------------------------------------------------------------------
+    def reset(self, seed: int) -> dict:
+        self.rng = np.random.default_rng(seed)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        q0 = robot.READY_Q + self.cfg.init_joint_noise * self.rng.standard_normal(7)
+        d.qpos[self.arm_qadr] = q0
+        for a in self.finger_qadr:
+            d.qpos[a] = robot.GRIPPER_MAX_WIDTH / 2
+        self.task.reset(d, self.rng)
+        self.last_cmd = np.r_[q0, robot.GRIPPER_MAX_WIDTH]
+        d.ctrl[:8] = self.last_cmd
+        mujoco.mj_forward(m, d)
+        for _ in range(40):  # let objects settle on the table
+            mujoco.mj_step(m, d)
+        self.tactile.reset(self.rng)
+        self.tactile.update(m, d)
+        self.t_step = 0
+        self.stages = [False, False, False]
+        return self._observe()
+
+    def step(self, action: np.ndarray) -> tuple[dict, dict]:
+        a = np.asarray(action, dtype=float).reshape(8)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"TacAuraEnv.step: non-finite action {a}")
+        a = np.r_[np.clip(a[:7], robot.JOINT_MIN, robot.JOINT_MAX), np.clip(a[7], 0.0, robot.GRIPPER_MAX_WIDTH)]
+        m, d = self.model, self.data
+        prev = self.last_cmd
+        dt_tactile = self.tactile_every * scene.PHYSICS_DT
+        for k in range(self.substeps):
+            frac = (k + 1) / self.substeps
+            d.ctrl[:7] = prev[:7] + frac * (a[:7] - prev[:7])
+            d.ctrl[7] = a[7]
+            mujoco.mj_step(m, d)
+            if (k + 1) % self.tactile_every == 0:
+                self.tactile.update(m, d)
+                self.task.tick(d, dt_tactile, self.rng)
+                self._update_stages()
+            if self.substep_hook is not None:
+                self.substep_hook(self)
+        self.last_cmd = a
+        self.t_step += 1
+        obs = self._observe()
+        success = self.stages[2]
+        info = {"stage": int(sum(self.stages)), "stages": tuple(self.stages), "success": success,
+                "time": self.t_step / self.cfg.control_hz,
+                "latent": dict(self.task.latent), "truncated": self.t_step >= self.max_steps}
+        return obs, info
+
+    def _update_stages(self) -> None:
+        cond = self.task.stage_conditions(self.data)
+        for k in range(3):
+            if not self.stages[k] and (k == 0 or self.stages[k - 1]) and cond[k]:
+                self.stages[k] = True
+
+    # ---- observation ------------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        d = self.data
+        width = sum(d.qpos[a] for a in self.finger_qadr)
+        return np.r_[d.qpos[self.arm_qadr], width].astype(np.float32)
+
+    def render(self, camera: str) -> np.ndarray:
+        r = self.renderer
+        r.update_scene(self.data, camera=camera)
+        return r.render().copy()
+
+    def _observe(self) -> dict:
+        images = {c: self.render(c) for c in self.cfg.cameras}
+        return {"images": images, "tactile": self.tactile.read(), "state": self.state(),
+                "task": self.task.instruction}
+
+    def privileged(self) -> dict:
+        d = self.data
+        hand = self.model.body("hand").id
+        tcp = self.model.site("tcp").id
+        out = self.task.privileged(d)
+        out.update(tcp_pos=d.site_xpos[tcp].copy(), tcp_mat=d.site_xmat[tcp].reshape(3, 3).copy(),
+                   hand_mat=d.xmat[hand].reshape(3, 3).copy(), q=d.qpos[self.arm_qadr].copy(),
+                   held=self.task.held(d), stages=tuple(self.stages))
+        return out
