@@ -1,0 +1,201 @@
+"""Configuration of the π0.5 backbone: one dataclass, sizes from `tiny` to the reference `pi05`.
+
+Reference facts implemented here (shared/reference/pi05.md, "Sizes"):
+- `gemma_2b` VLM: width 2048, depth 18, mlp 16384, 8 heads, 1 kv head, head_dim 256.
+- `gemma_300m` action expert: width 1024, depth 18, mlp 4096, 8 heads, 1 kv head, head_dim 256.
+- SigLIP So400m/14: width 1152, depth 27, mlp 4304, 16 heads, 224 px, patch 14 (256 tokens).
+- Vocabulary 257152 (PaliGemma SentencePiece); action/state padded to 32 dims; max_token_len 200.
+- The two experts share heads / kv heads / head_dim because their attention is joint.
+
+`tiny` and `small` follow the same code path with smaller numbers and the byte tokenizer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from dataclasses import dataclass, field
+
+ATTN_IMPLEMENTATIONS = ("sdpa", "eager")
+TOKENIZERS = ("byte", "sentencepiece")
+BYTE_VOCAB_SIZE = 259  # 256 bytes + pad, bos, eos (see tokenizer.ByteTokenizer)
+
+
+def _check_positive(owner: str, **values: int) -> None:
+    for name, value in values.items():
+        if not isinstance(value, int) or value <= 0:
+            raise ValueError(f"{owner}.{name} must be a positive int, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SiglipSpec:
+    """SigLIP vision tower.
+
+    Args:
+        width: hidden size (1152 for So400m).
+        depth: number of encoder layers.
+        mlp_dim: MLP hidden size.
+        num_heads: attention heads (head_dim = width / num_heads).
+        patch_size: square patch side in pixels.
+    """
+
+    width: int
+    depth: int
+    mlp_dim: int
+    num_heads: int
+    patch_size: int
+
+    def __post_init__(self) -> None:
+        _check_positive("SiglipSpec", width=self.width, depth=self.depth, mlp_dim=self.mlp_dim,
+                        num_heads=self.num_heads, patch_size=self.patch_size)
+        if self.width % self.num_heads:
+            raise ValueError(f"SiglipSpec.width={self.width} is not divisible by num_heads={self.num_heads}")
+
+
+@dataclass(frozen=True)
+class GemmaSpec:
+    """One Gemma decoder stack (the VLM language model or the action expert).
+
+    Args:
+        width: residual width.
+        depth: number of decoder layers.
+        mlp_dim: gated-MLP hidden size.
+        num_heads: query heads.
+        num_kv_heads: key/value heads (multi-query attention when 1).
+        head_dim: per-head size; q has num_heads*head_dim channels, which need not equal width.
+    """
+
+    width: int
+    depth: int
+    mlp_dim: int
+    num_heads: int
+    num_kv_heads: int
+    head_dim: int
+
+    def __post_init__(self) -> None:
+        _check_positive("GemmaSpec", width=self.width, depth=self.depth, mlp_dim=self.mlp_dim,
+                        num_heads=self.num_heads, num_kv_heads=self.num_kv_heads, head_dim=self.head_dim)
+        if self.num_heads % self.num_kv_heads:
+            raise ValueError(f"GemmaSpec.num_heads={self.num_heads} is not a multiple of "
+                             f"num_kv_heads={self.num_kv_heads}")
+        if self.head_dim % 2:
+            raise ValueError(f"GemmaSpec.head_dim={self.head_dim} must be even for rotary embeddings")
+
+
+@dataclass(frozen=True)
+class Pi05Config:
+    """π0.5 backbone configuration.
+
+    Args:
+        vision: SigLIP vision tower spec.
+        vlm: Gemma language model spec (prefix stream).
+        expert: Gemma action expert spec (suffix stream); same depth/heads/head_dim as `vlm`.
+        image_size: square input resolution in pixels (224 for the reference).
+        vocab_size: token embedding rows (257152 for PaliGemma).
+        tokenizer: "byte" (no files, tiny/small) or "sentencepiece" (needs `tokenizer_path`).
+        tokenizer_path: SentencePiece model file for tokenizer="sentencepiece".
+        action_dim: real action (and state) dims of the robot.
+        max_action_dim: padded action/state width the model sees (32 in the reference).
+        action_horizon: actions per chunk (reference 50; our 10 Hz data uses 10).
+        max_token_len: prompt length after right-padding (reference 200).
+        attn_implementation: "sdpa" (fast) or "eager" (explicit softmax, for checking).
+        gradient_checkpointing: recompute the MoT layers in backward while training.
+        loss_over_padded_dims: average the loss over all `max_action_dim` dims as upstream does;
+            False (default) averages over the real `action_dim` dims only.
+        pad_state_in_prompt: discretize the state zero-padded to `max_action_dim` (LeRobot's
+            pi05 processor) instead of at its real width (openpi's transform order).
+    """
+
+    vision: SiglipSpec
+    vlm: GemmaSpec
+    expert: GemmaSpec
+    image_size: int
+    vocab_size: int
+    tokenizer: str = "byte"
+    tokenizer_path: str | None = None
+    # robot / data
+    action_dim: int = 8
+    max_action_dim: int = 32
+    action_horizon: int = 10
+    max_token_len: int = 200
+    # compute
+    attn_implementation: str = "sdpa"
+    gradient_checkpointing: bool = False
+    # conventions with a documented upstream alternative
+    loss_over_padded_dims: bool = False
+    pad_state_in_prompt: bool = False
+    size_name: str = field(default="custom", compare=False)
+
+    def __post_init__(self) -> None:
+        _check_positive("Pi05Config", image_size=self.image_size, vocab_size=self.vocab_size,
+                        action_dim=self.action_dim, max_action_dim=self.max_action_dim,
+                        action_horizon=self.action_horizon, max_token_len=self.max_token_len)
+        self._check_choices()
+        self._check_joint_attention()
+        if self.image_size % self.vision.patch_size:
+            raise ValueError(f"Pi05Config.image_size={self.image_size} is not a multiple of "
+                             f"vision.patch_size={self.vision.patch_size}")
+        if self.action_dim > self.max_action_dim:
+            raise ValueError(f"Pi05Config.action_dim={self.action_dim} exceeds max_action_dim={self.max_action_dim}")
+
+    def _check_choices(self) -> None:
+        if self.attn_implementation not in ATTN_IMPLEMENTATIONS:
+            raise ValueError(f"Pi05Config.attn_implementation={self.attn_implementation!r}; "
+                             f"expected one of {ATTN_IMPLEMENTATIONS}")
+        if self.tokenizer not in TOKENIZERS:
+            raise ValueError(f"Pi05Config.tokenizer={self.tokenizer!r}; expected one of {TOKENIZERS}")
+        if self.tokenizer == "byte" and self.vocab_size < BYTE_VOCAB_SIZE:
+            raise ValueError(f"Pi05Config.vocab_size={self.vocab_size} is smaller than the byte tokenizer's "
+                             f"{BYTE_VOCAB_SIZE} ids")
+
+    def _check_joint_attention(self) -> None:
+        for name in ("depth", "num_heads", "num_kv_heads", "head_dim"):
+            a, b = getattr(self.vlm, name), getattr(self.expert, name)
+            if a != b:
+                raise ValueError(f"vlm.{name}={a} != expert.{name}={b}: the mixture-of-transformers "
+                                 "attention is joint, so both streams need the same layer/head layout")
+
+    @property
+    def num_image_tokens(self) -> int:
+        return (self.image_size // self.vision.patch_size) ** 2
+
+    @classmethod
+    def from_size(cls, name: str, **overrides: object) -> Pi05Config:
+        """The registered size `name` with some fields replaced (unknown field names raise)."""
+        if name not in SIZES:
+            hint = difflib.get_close_matches(name, list(SIZES), n=1)
+            tip = f"; did you mean {hint[0]!r}?" if hint else ""
+            raise ValueError(f"unknown Pi05Config size {name!r}; known sizes: {sorted(SIZES)}{tip}")
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(overrides) - fields)
+        if unknown:
+            hints = {k: difflib.get_close_matches(k, list(fields), n=1) for k in unknown}
+            raise ValueError(f"unknown Pi05Config field(s) {unknown}; closest: {hints}")
+        return dataclasses.replace(SIZES[name], **overrides)
+
+
+# Sizes. `tiny` keeps CI fast (~1.5M parameters); `small` is for CPU experiments (~30M);
+# `pi05` is the reference π0.5 (PaliGemma 3B + Gemma 300M expert with adaRMSNorm).
+SIZES: dict[str, Pi05Config] = {
+    "tiny": Pi05Config(
+        vision=SiglipSpec(width=128, depth=2, mlp_dim=256, num_heads=4, patch_size=16),
+        vlm=GemmaSpec(width=128, depth=3, mlp_dim=512, num_heads=4, num_kv_heads=1, head_dim=32),
+        expert=GemmaSpec(width=64, depth=3, mlp_dim=256, num_heads=4, num_kv_heads=1, head_dim=32),
+        image_size=64, vocab_size=BYTE_VOCAB_SIZE, max_token_len=128,  # byte prompts run ~90 ids
+        size_name="tiny",
+    ),
+    "small": Pi05Config(
+        vision=SiglipSpec(width=384, depth=4, mlp_dim=1536, num_heads=6, patch_size=16),
+        vlm=GemmaSpec(width=512, depth=4, mlp_dim=2048, num_heads=8, num_kv_heads=1, head_dim=64),
+        expert=GemmaSpec(width=256, depth=4, mlp_dim=1024, num_heads=8, num_kv_heads=1, head_dim=64),
+        image_size=112, vocab_size=BYTE_VOCAB_SIZE, max_token_len=128,
+        size_name="small",
+    ),
+    "pi05": Pi05Config(
+        vision=SiglipSpec(width=1152, depth=27, mlp_dim=4304, num_heads=16, patch_size=14),
+        vlm=GemmaSpec(width=2048, depth=18, mlp_dim=16384, num_heads=8, num_kv_heads=1, head_dim=256),
+        expert=GemmaSpec(width=1024, depth=18, mlp_dim=4096, num_heads=8, num_kv_heads=1, head_dim=256),
+        image_size=224, vocab_size=257152, tokenizer="sentencepiece", max_token_len=200,
+        size_name="pi05",
+    ),
+}

@@ -1,0 +1,66 @@
+"""Flow matching as the π0.5 reference does it (small pure functions).
+
+Reference facts implemented here (shared/reference/pi05.md, "Flow matching", "Time conditioning"):
+- t ~ Beta(1.5, 1.0) * 0.999 + 0.001; t = 1 is noise, t = 0 is data.
+- x_t = t * noise + (1 - t) * actions; target u = noise - actions; loss = MSE(u, v_t).
+- Reference trainers average over all 32 padded dims; the default here masks to the real dims.
+- Time sinusoid: dim = expert width, periods geometric from 4e-3 to 4.0, output [sin, cos].
+- Inference: Euler with dt = -1/num_steps from x = noise at t = 1.
+
+Legend: B batch, H action horizon, A padded action dims (32), a real action dims.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+TIME_BETA_ALPHA, TIME_BETA_BETA = 1.5, 1.0
+TIME_SCALE, TIME_OFFSET = 0.999, 0.001  # keeps t away from 0, where the target is pure data
+MIN_PERIOD, MAX_PERIOD = 4e-3, 4.0
+
+
+def sample_time(batch_size: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """(B,) flow times from the reference Beta(1.5, 1) (favours the noisy end)."""
+    beta = torch.distributions.Beta(torch.tensor(TIME_BETA_ALPHA, device=device),
+                                    torch.tensor(TIME_BETA_BETA, device=device))
+    return beta.sample((batch_size,)) * TIME_SCALE + TIME_OFFSET
+
+
+def sample_noise(shape: tuple[int, ...], device: torch.device | str = "cpu",
+                 dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    return torch.randn(shape, device=device, dtype=dtype)
+
+
+def make_noisy_actions(actions: torch.Tensor, noise: torch.Tensor,
+                       time: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """x_t (B, H, A) and the velocity target u = noise - actions (B, H, A) for times (B,)."""
+    t = time[:, None, None]  # (B, 1, 1)
+    x_t = t * noise + (1.0 - t) * actions
+    return x_t, noise - actions
+
+
+def flow_matching_loss(target: torch.Tensor, v_t: torch.Tensor, real_dims: int | None) -> torch.Tensor:
+    """Per-step MSE (B, H) over the first `real_dims` dims, or over all dims when None."""
+    if real_dims is not None:
+        target, v_t = target[..., :real_dims], v_t[..., :real_dims]
+    return F.mse_loss(v_t.float(), target.float(), reduction="none").mean(dim=-1)  # (B, H)
+
+
+def time_sincos(time: torch.Tensor, dim: int) -> torch.Tensor:
+    """Sine-cosine embedding (B, dim) of flow times (B,), periods min_period..max_period."""
+    if dim % 2:
+        raise ValueError(f"time embedding dim must be even, got {dim}")
+    fraction = torch.linspace(0.0, 1.0, dim // 2, dtype=torch.float64, device=time.device)
+    period = MIN_PERIOD * (MAX_PERIOD / MIN_PERIOD) ** fraction  # (dim/2,)
+    angles = time.double()[:, None] * (2.0 * math.pi / period)[None, :]  # (B, dim/2)
+    return torch.cat([angles.sin(), angles.cos()], dim=-1).float()  # (B, dim)
+
+
+def euler_times(num_steps: int) -> list[float]:
+    """Times at which v is evaluated: 1, 1 - 1/n, ..., 1/n (n steps ending at t = 0)."""
+    if num_steps <= 0:
+        raise ValueError(f"num_steps must be positive, got {num_steps}")
+    return [1.0 - i / num_steps for i in range(num_steps)]

@@ -1,0 +1,108 @@
+"""PaliGemma + Gemma action expert as a mixture of transformers with joint attention.
+
+Reference facts implemented here (shared/reference/pi05.md, "Mixture-of-transformers layer"):
+per layer, each stream (prefix through the VLM weights, suffix through the expert weights) applies
+its own input norm and q/k/v projections; q, k, v are concatenated along the sequence; RoPE with
+shared position ids; ONE attention over the joint sequence; the output is split back per stream;
+each stream's own o_proj, residual, post-attention norm, MLP, residual; each stream ends with its
+own final norm. Only the expert is time-conditioned (adaRMSNorm).
+
+Three calls share one code path (the openpi pattern):
+- prefix and suffix together (training, uncached sampling);
+- prefix only with `fill_cache=True`: returns the per-layer (k, v) of the prefix after RoPE;
+- suffix only with `past_kv`: suffix queries attend [cached prefix ; suffix].
+The prefix never attends the suffix, so its cached keys/values equal those of the joint pass.
+
+Legend: B batch, Np prefix tokens, Ns suffix tokens, N = Np + Ns, W width, C cond width.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.utils.checkpoint import checkpoint
+
+from tau.backbone.attention import attention
+from tau.backbone.config import Pi05Config
+from tau.backbone.gemma import GemmaDecoderLayer, GemmaExpertWrapper, GemmaStack, apply_rotary, rotary_cos_sin
+from tau.backbone.vision import MultiModalProjector, SiglipVisionTower
+
+KVCache = list[tuple[torch.Tensor, torch.Tensor]]  # per layer (k, v), each (B, Hkv, Np, D)
+
+
+class PaliGemmaModel(nn.Module):
+    """The reference `paligemma.model`: vision_tower, multi_modal_projector, language_model."""
+
+    def __init__(self, config: Pi05Config) -> None:
+        super().__init__()
+        self.vision_tower = SiglipVisionTower(config.vision, config.image_size, config.attn_implementation)
+        self.multi_modal_projector = MultiModalProjector(config.vision.width, config.vlm.width)
+        self.language_model = GemmaStack(config.vlm, vocab_size=config.vocab_size, cond_dim=None)
+
+
+class PaliGemma(nn.Module):
+    """Holds `.model` so keys read `paligemma.model.language_model...` like the reference."""
+
+    def __init__(self, config: Pi05Config) -> None:
+        super().__init__()
+        self.model = PaliGemmaModel(config)
+
+
+class PaliGemmaWithExpert(nn.Module):
+    def __init__(self, config: Pi05Config) -> None:
+        super().__init__()
+        self.config = config
+        self.paligemma = PaliGemma(config)
+        self.gemma_expert = GemmaExpertWrapper(config.expert, cond_dim=config.expert.width)
+
+    @property
+    def streams(self) -> tuple[GemmaStack, GemmaStack]:
+        return self.paligemma.model.language_model, self.gemma_expert.model
+
+    def forward(self, prefix_embs: torch.Tensor | None, suffix_embs: torch.Tensor | None,
+                attention_mask: torch.Tensor, position_ids: torch.Tensor,
+                adarms_cond: torch.Tensor | None = None, past_kv: KVCache | None = None,
+                fill_cache: bool = False) -> tuple[torch.Tensor | None, torch.Tensor | None, KVCache | None]:
+        """prefix (B, Np, W_vlm) and/or suffix (B, Ns, W_exp); mask bool (B, Nq, Nkv); positions (B, Nq).
+
+        Returns the final-normed prefix and suffix outputs (None for an absent stream) and, with
+        `fill_cache`, the per-layer prefix (k, v).
+        """
+        if suffix_embs is not None and adarms_cond is None:
+            raise ValueError("the action expert needs adarms_cond (B, W_exp) for its adaRMSNorm")
+        xs = [prefix_embs, suffix_embs]
+        cos, sin = rotary_cos_sin(position_ids, self.config.vlm.head_dim)  # (B, 1, Nq, D)
+        cache: KVCache = []
+        for i in range(self.config.vlm.depth):
+            past = None if past_kv is None else past_kv[i]
+            xs, kv = self._run_layer(i, xs, adarms_cond, cos, sin, attention_mask, past)
+            if fill_cache:
+                cache.append(kv)
+        vlm, expert = self.streams
+        prefix_out = None if xs[0] is None else vlm.final_norm(xs[0], None)
+        suffix_out = None if xs[1] is None else expert.final_norm(xs[1], adarms_cond)
+        return prefix_out, suffix_out, (cache if fill_cache else None)
+
+    def _run_layer(self, i, xs, cond, cos, sin, mask, past):
+        if self.config.gradient_checkpointing and self.training and torch.is_grad_enabled():
+            return checkpoint(self._joint_layer, i, xs, cond, cos, sin, mask, past, use_reentrant=False)
+        return self._joint_layer(i, xs, cond, cos, sin, mask, past)
+
+    def _joint_layer(self, i: int, xs: list, cond, cos, sin, mask, past):
+        layers: list[GemmaDecoderLayer] = [stack.layers[i] for stack in self.streams]
+        conds = [None, cond]
+        active = [s for s in (0, 1) if xs[s] is not None]
+        inputs = [layers[s].attention_inputs(xs[s], conds[s]) for s in active]
+        q = torch.cat([inp[0] for inp in inputs], dim=2)  # (B, Hq, Nq, D)
+        k = torch.cat([inp[1] for inp in inputs], dim=2)  # (B, Hkv, Nq, D)
+        v = torch.cat([inp[2] for inp in inputs], dim=2)  # (B, Hkv, Nq, D)
+        q, k = apply_rotary(q, cos, sin), apply_rotary(k, cos, sin)
+        new_kv = (k, v)
+        if past is not None:
+            k, v = torch.cat([past[0], k], dim=2), torch.cat([past[1], v], dim=2)  # (B, Hkv, Nkv, D)
+        out = attention(q, k, v, mask, self.config.attn_implementation)  # (B, Nq, Hq*D)
+        chunks = out.split([xs[s].shape[1] for s in active], dim=1)
+        new_xs = [None, None]
+        for s, inp, chunk in zip(active, inputs, chunks):
+            new_xs[s] = layers[s].finish(xs[s], chunk, inp[3], conds[s])  # (B, Ns, W_s)
+        return new_xs, new_kv

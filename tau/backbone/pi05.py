@@ -1,0 +1,252 @@
+"""π0.5 model: PaliGemma prefix, Gemma action expert with adaRMSNorm, flow-matching head.
+
+Reference facts implemented here (shared/reference/pi05.md):
+- Prefix = per image `multi_modal_projector(siglip(img))` (not scaled), then the language tokens
+  `embed_tokens(tokens) * sqrt(width)`; all ar = 0 (bidirectional). τ's extra prefix tokens (the
+  tactile tokens) come after the language tokens, ar = 0, not scaled.
+- π0.5 suffix = `action_in_proj(x_t)` only (the state is in the prompt), ar = [1] + [0]*(H-1);
+  the time enters through `cond = silu(time_mlp_out(silu(time_mlp_in(sincos(t)))))` which drives
+  every adaRMSNorm of the expert; `v_t = action_out_proj(expert output)`.
+- Flow matching and Euler sampling per `flow.py`; the prefix is run once into a KV cache and
+  each Euler step runs only the expert against it.
+- Attribute names give the reference state_dict keys: `paligemma_with_expert.paligemma.model...`,
+  `paligemma_with_expert.gemma_expert.model...`, `action_in_proj`, `action_out_proj`,
+  `time_mlp_in`, `time_mlp_out`. There is no `lm_head` (unused by π0.5's action loss).
+
+Observation `obs` = {"images": list of (B, 3, R, R) in [-1, 1], "image_masks": list of (B,) bool,
+"tokens": (B, L) long, "token_masks": (B, L) bool}.
+
+Legend: B batch, H action horizon, A = max_action_dim, a = action_dim, Np prefix tokens,
+W_vis / W_vlm / W_exp the vision, VLM and expert widths.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from tau.backbone.attention import make_attention_mask, position_ids_from_pad, suffix_attention_mask
+from tau.backbone.config import Pi05Config
+from tau.backbone.flow import (euler_times, flow_matching_loss, make_noisy_actions, sample_noise, sample_time,
+                               time_sincos)
+from tau.backbone.paligemma_with_expert import KVCache, PaliGemmaWithExpert
+from tau.backbone.tokenizer import ByteTokenizer, PromptTokenizer, SentencePieceTokenizer
+from tau.backbone.vision import run_vision_tower
+
+ExtraPrefix = tuple[torch.Tensor, torch.Tensor]  # embs (B, N, W_vlm), pad_mask (B, N) bool
+
+
+class Prefix(NamedTuple):
+    embs: torch.Tensor  # (B, Np, W_vlm)
+    pad_masks: torch.Tensor  # (B, Np) bool, True = real token
+    ar_masks: torch.Tensor  # (B, Np) bool, all False for π0.5's prefix
+
+
+class Suffix(NamedTuple):
+    embs: torch.Tensor  # (B, H, W_exp)
+    pad_masks: torch.Tensor  # (B, H) bool
+    ar_masks: torch.Tensor  # (B, H) bool, [1] + [0]*(H-1)
+    cond: torch.Tensor  # (B, W_exp) adaRMSNorm condition
+
+
+def build_prompt_tokenizer(config: Pi05Config) -> PromptTokenizer:
+    if config.tokenizer == "byte":
+        text = ByteTokenizer()
+    elif config.tokenizer_path is None:
+        raise ValueError(f"Pi05Config(size_name={config.size_name!r}) uses tokenizer='sentencepiece' but "
+                         "tokenizer_path is None: give the local PaliGemma SentencePiece model file "
+                         "(nothing can be downloaded)")
+    else:
+        text = SentencePieceTokenizer(config.tokenizer_path)
+    if text.vocab_size > config.vocab_size:
+        raise ValueError(f"tokenizer has {text.vocab_size} ids but Pi05Config.vocab_size={config.vocab_size}")
+    pad_to = config.max_action_dim if config.pad_state_in_prompt else None
+    return PromptTokenizer(text, config.max_token_len, pad_state_to=pad_to)
+
+
+class Pi05Model(nn.Module):
+    def __init__(self, config: Pi05Config) -> None:
+        super().__init__()
+        self.config = config
+        width = config.expert.width
+        self.paligemma_with_expert = PaliGemmaWithExpert(config)
+        self.action_in_proj = nn.Linear(config.max_action_dim, width)
+        self.action_out_proj = nn.Linear(width, config.max_action_dim)
+        self.time_mlp_in = nn.Linear(width, width)
+        self.time_mlp_out = nn.Linear(width, width)
+        self._tokenizer: PromptTokenizer | None = None
+
+    # ---- parts τ reads -------------------------------------------------------------------------
+    @property
+    def vision_tower(self) -> nn.Module:
+        return self.paligemma_with_expert.paligemma.model.vision_tower
+
+    @property
+    def vlm_width(self) -> int:
+        return self.config.vlm.width
+
+    @property
+    def vision_width(self) -> int:
+        return self.config.vision.width
+
+    @property
+    def tokenizer(self) -> PromptTokenizer:
+        if self._tokenizer is None:  # lazy: a meta-device pi05 needs no tokenizer file
+            self._tokenizer = build_prompt_tokenizer(self.config)
+        return self._tokenizer
+
+    def parameter_counts(self) -> dict[str, int]:
+        pg = self.paligemma_with_expert.paligemma.model
+        parts = {"vision_tower": pg.vision_tower, "multi_modal_projector": pg.multi_modal_projector,
+                 "language_model": pg.language_model, "gemma_expert": self.paligemma_with_expert.gemma_expert,
+                 "action_time_heads": [self.action_in_proj, self.action_out_proj, self.time_mlp_in, self.time_mlp_out]}
+        counts = {name: _count(mods) for name, mods in parts.items()}
+        counts["total"] = sum(p.numel() for p in self.parameters())
+        return counts
+
+    # ---- embeddings ----------------------------------------------------------------------------
+    def vision_features(self, images: torch.Tensor) -> torch.Tensor:
+        """SigLIP output without the projector (τ's JEPA targets): (B, 3, R, R) -> (B, N, W_vis)."""
+        return run_vision_tower(self.vision_tower, images)
+
+    def embed_image(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, R, R) -> (B, N, W_vlm); image features are not scaled by sqrt(width)."""
+        return self.paligemma_with_expert.paligemma.model.multi_modal_projector(self.vision_features(images))
+
+    def embed_language(self, tokens: torch.Tensor) -> torch.Tensor:
+        embs = self.paligemma_with_expert.paligemma.model.language_model.embed_tokens(tokens)  # (B, L, W_vlm)
+        return embs * math.sqrt(embs.shape[-1])
+
+    def embed_prefix(self, obs: dict, extra_prefix: ExtraPrefix | None = None) -> Prefix:
+        _check_obs(obs, self.config)
+        embs, pads = [], []
+        for image, present in zip(obs["images"], obs["image_masks"]):
+            tokens = self.embed_image(image)  # (B, N_img, W_vlm)
+            embs.append(tokens)
+            pads.append(present[:, None].expand(-1, tokens.shape[1]))
+        embs.append(self.embed_language(obs["tokens"]))
+        pads.append(obs["token_masks"])
+        if extra_prefix is not None:
+            _check_extra_prefix(extra_prefix, obs["tokens"].shape[0], self.vlm_width)
+            embs.append(extra_prefix[0].to(embs[-1].dtype))
+            pads.append(extra_prefix[1])
+        pad_masks = torch.cat(pads, dim=1).bool()  # (B, Np)
+        return Prefix(torch.cat(embs, dim=1), pad_masks, torch.zeros_like(pad_masks))
+
+    def embed_suffix(self, x_t: torch.Tensor, time: torch.Tensor) -> Suffix:
+        """Noisy actions x_t (B, H, A) and times (B,) -> expert tokens and the adaRMS condition."""
+        embs = self.action_in_proj(x_t)  # (B, H, W_exp)
+        t_emb = time_sincos(time, self.config.expert.width).to(embs.dtype)  # (B, W_exp)
+        cond = F.silu(self.time_mlp_out(F.silu(self.time_mlp_in(t_emb))))  # (B, W_exp)
+        b, h = x_t.shape[:2]
+        pad = torch.ones(b, h, dtype=torch.bool, device=x_t.device)
+        ar = torch.zeros_like(pad)
+        ar[:, 0] = True  # the action block opens after the prefix: prefix never sees it
+        return Suffix(embs, pad, ar, cond)
+
+    # ---- velocity field ------------------------------------------------------------------------
+    def predict_velocity(self, prefix: Prefix, x_t: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+        """v_t (B, H, A) from one joint pass over [prefix ; suffix] (training, uncached sampling)."""
+        suffix = self.embed_suffix(x_t, time)
+        pad = torch.cat([prefix.pad_masks, suffix.pad_masks], dim=1)  # (B, Np + H)
+        ar = torch.cat([prefix.ar_masks, suffix.ar_masks], dim=1)
+        mask, positions = make_attention_mask(pad, ar), position_ids_from_pad(pad)
+        _, out, _ = self.paligemma_with_expert(prefix.embs, suffix.embs, mask, positions, suffix.cond)
+        return self.action_out_proj(out[:, -x_t.shape[1]:])  # (B, H, A)
+
+    def fill_prefix_cache(self, prefix: Prefix) -> KVCache:
+        mask = make_attention_mask(prefix.pad_masks, prefix.ar_masks)  # (B, Np, Np)
+        positions = position_ids_from_pad(prefix.pad_masks)
+        _, _, cache = self.paligemma_with_expert(prefix.embs, None, mask, positions, fill_cache=True)
+        return cache
+
+    def predict_velocity_cached(self, prefix: Prefix, cache: KVCache, x_t: torch.Tensor,
+                                time: torch.Tensor) -> torch.Tensor:
+        """v_t (B, H, A) running only the expert, attending the cached prefix keys/values."""
+        suffix = self.embed_suffix(x_t, time)
+        mask = suffix_attention_mask(prefix.pad_masks, suffix.pad_masks, suffix.ar_masks)  # (B, H, Np + H)
+        positions = position_ids_from_pad(suffix.pad_masks, offset=prefix.pad_masks.sum(dim=1))
+        _, out, _ = self.paligemma_with_expert(None, suffix.embs, mask, positions, suffix.cond, past_kv=cache)
+        return self.action_out_proj(out)  # (B, H, A)
+
+    # ---- the two verbs -------------------------------------------------------------------------
+    def compute_loss(self, obs: dict, actions: torch.Tensor, noise: torch.Tensor | None = None,
+                     time: torch.Tensor | None = None, extra_prefix: ExtraPrefix | None = None) -> torch.Tensor:
+        """Per-step flow-matching MSE (B, H); the caller masks `action_is_pad` and averages.
+
+        actions: normalized (B, H, a); noise: (B, H, A) or None; time: (B,) in (0, 1] or None.
+        """
+        actions = self._pad_actions(actions)  # (B, H, A)
+        b, h, a = actions.shape
+        noise = sample_noise((b, h, a), actions.device, actions.dtype) if noise is None else noise
+        time = sample_time(b, actions.device).to(actions.dtype) if time is None else time
+        _check_shape("noise", noise, (b, h, a))
+        _check_shape("time", time, (b,))
+        x_t, target = make_noisy_actions(actions, noise, time)  # (B, H, A) each
+        v_t = self.predict_velocity(self.embed_prefix(obs, extra_prefix), x_t, time)
+        real_dims = None if self.config.loss_over_padded_dims else self.config.action_dim
+        return flow_matching_loss(target, v_t, real_dims)  # (B, H)
+
+    @torch.no_grad()
+    def sample_actions(self, obs: dict, noise: torch.Tensor | None = None, num_steps: int = 10,
+                       extra_prefix: ExtraPrefix | None = None, use_kv_cache: bool = True) -> torch.Tensor:
+        """Euler-integrate the flow from noise at t = 1 to t = 0: (B, H, a) normalized actions."""
+        prefix = self.embed_prefix(obs, extra_prefix)
+        b, cfg = prefix.embs.shape[0], self.config
+        shape = (b, cfg.action_horizon, cfg.max_action_dim)
+        x = sample_noise(shape, prefix.embs.device, prefix.embs.dtype) if noise is None else noise
+        _check_shape("noise", x, shape)
+        cache = self.fill_prefix_cache(prefix) if use_kv_cache else None
+        dt = -1.0 / num_steps
+        for t in euler_times(num_steps):
+            time = torch.full((b,), t, device=x.device, dtype=x.dtype)
+            if cache is None:
+                v_t = self.predict_velocity(prefix, x, time)
+            else:
+                v_t = self.predict_velocity_cached(prefix, cache, x, time)
+            x = x + dt * v_t
+        return x[..., : cfg.action_dim]
+
+    def _pad_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        cfg = self.config
+        if actions.ndim != 3 or actions.shape[1:] != (cfg.action_horizon, cfg.action_dim):
+            raise ValueError(f"actions must be (B, action_horizon={cfg.action_horizon}, action_dim={cfg.action_dim}), "
+                             f"got {tuple(actions.shape)}")
+        return F.pad(actions, (0, cfg.max_action_dim - cfg.action_dim))  # zeros in the padded dims
+
+
+def _count(modules: nn.Module | list[nn.Module]) -> int:
+    modules = modules if isinstance(modules, list) else [modules]
+    return sum(p.numel() for m in modules for p in m.parameters())
+
+
+def _check_shape(name: str, x: torch.Tensor, shape: tuple[int, ...]) -> None:
+    if tuple(x.shape) != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {tuple(x.shape)}")
+
+
+def _check_obs(obs: dict, config: Pi05Config) -> None:
+    missing = {"images", "image_masks", "tokens", "token_masks"} - set(obs)
+    if missing:
+        raise ValueError(f"obs is missing keys {sorted(missing)}")
+    if len(obs["images"]) != len(obs["image_masks"]) or not obs["images"]:
+        raise ValueError(f"obs needs one image mask per image and at least one image, got "
+                         f"{len(obs['images'])} images and {len(obs['image_masks'])} masks")
+    r = config.image_size
+    for i, image in enumerate(obs["images"]):
+        if image.ndim != 4 or tuple(image.shape[1:]) != (3, r, r):
+            raise ValueError(f"obs['images'][{i}] must be (B, 3, {r}, {r}), got {tuple(image.shape)}")
+    if obs["tokens"].shape != obs["token_masks"].shape:
+        raise ValueError(f"obs tokens {tuple(obs['tokens'].shape)} and token_masks "
+                         f"{tuple(obs['token_masks'].shape)} differ")
+
+
+def _check_extra_prefix(extra_prefix: ExtraPrefix, batch: int, width: int) -> None:
+    embs, pad = extra_prefix
+    if embs.ndim != 3 or embs.shape[0] != batch or embs.shape[2] != width or tuple(pad.shape) != embs.shape[:2]:
+        raise ValueError(f"extra_prefix must be (embs (B={batch}, N, {width}), pad_mask (B, N)), got "
+                         f"{tuple(embs.shape)} and {tuple(pad.shape)}")

@@ -1,0 +1,116 @@
+"""π0.5 prompts: the task text and the discretized state as language.
+
+Reference facts implemented here (shared/reference/pi05.md, "State as language"):
+- The state is normalized first, then `digitize(state, linspace(-1, 1, 257)[:-1]) - 1`:
+  256 bins, no clipping (below -1 gives -1, at or above 1 - 2/256 gives 255).
+- Prompt `"Task: {text}, State: {' '.join(bins)};\\nAction: "`, text stripped with `_` and
+  newlines replaced by spaces; BOS first; right-padded (pad id 0) to max_token_len; longer prompts
+  are truncated with a warning, as the reference does.
+- State width: openpi tokenizes before padding state to 32 dims, LeRobot pads first; the default
+  here is openpi's (real width) and `Pi05Config.pad_state_in_prompt` selects LeRobot's.
+
+The text tokenizer is an interface (`TextTokenizer`). `ByteTokenizer` needs no files (tiny/small);
+the PaliGemma SentencePiece model for real weights is a user-provided file.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Protocol
+
+import numpy as np
+import torch
+
+NUM_STATE_BINS = 256
+
+
+class TextTokenizer(Protocol):
+    vocab_size: int
+    pad_id: int
+
+    def encode(self, text: str, add_bos: bool) -> list[int]: ...
+
+
+class ByteTokenizer:
+    """UTF-8 bytes shifted past three specials: pad 0, bos 1, eos 2, byte b -> b + 3."""
+
+    pad_id, bos_id, eos_id = 0, 1, 2
+    num_specials = 3
+    vocab_size = 256 + num_specials
+
+    def encode(self, text: str, add_bos: bool) -> list[int]:
+        ids = [b + self.num_specials for b in text.encode("utf-8")]
+        return [self.bos_id, *ids] if add_bos else ids
+
+    def decode(self, ids: list[int]) -> str:
+        data = bytes(i - self.num_specials for i in ids if i >= self.num_specials)
+        return data.decode("utf-8", errors="replace")
+
+
+class SentencePieceTokenizer:
+    """The PaliGemma SentencePiece model from a local file (the `sentencepiece` package is optional)."""
+
+    def __init__(self, path: str) -> None:
+        try:
+            import sentencepiece
+        except ImportError as err:
+            raise ImportError(f"tokenizer='sentencepiece' needs the `sentencepiece` package to read {path}") from err
+        self._sp = sentencepiece.SentencePieceProcessor(model_file=path)
+        self.vocab_size = self._sp.vocab_size()
+        self.pad_id = 0
+
+    def encode(self, text: str, add_bos: bool) -> list[int]:
+        ids = self._sp.encode(text)
+        return [self._sp.bos_id(), *ids] if add_bos else ids
+
+
+def discretize_state(state: np.ndarray | torch.Tensor) -> np.ndarray:
+    """Bins (..., S) int64 in [-1, 255] of normalized state, exactly the reference numpy call."""
+    values = state.detach().cpu().numpy() if isinstance(state, torch.Tensor) else np.asarray(state)
+    bins = np.linspace(-1, 1, NUM_STATE_BINS + 1)[:-1]
+    return np.digitize(values, bins=bins) - 1
+
+
+def clean_task(text: str) -> str:
+    return text.strip().replace("_", " ").replace("\n", " ")
+
+
+def format_prompt(task: str, state_bins: np.ndarray) -> str:
+    state_str = " ".join(str(int(b)) for b in state_bins)
+    return f"Task: {clean_task(task)}, State: {state_str};\nAction: "
+
+
+class PromptTokenizer:
+    """`encode_prompts(tasks, state) -> (tokens (B, L) long, masks (B, L) bool)` with L = max_token_len."""
+
+    def __init__(self, text_tokenizer: TextTokenizer, max_token_len: int, pad_state_to: int | None = None) -> None:
+        self.text_tokenizer = text_tokenizer
+        self.max_token_len = max_token_len
+        self.pad_state_to = pad_state_to
+
+    @property
+    def vocab_size(self) -> int:
+        return self.text_tokenizer.vocab_size
+
+    def encode_prompts(self, tasks: list[str], state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if state.ndim != 2 or state.shape[0] != len(tasks):
+            raise ValueError(f"state must be (B, S) with B = len(tasks) = {len(tasks)}, got {tuple(state.shape)}")
+        bins = discretize_state(self._padded(state))  # (B, S)
+        rows = [self._encode_one(task, row) for task, row in zip(tasks, bins)]
+        tokens = torch.tensor([ids for ids, _ in rows], dtype=torch.long, device=state.device)
+        masks = torch.tensor([mask for _, mask in rows], dtype=torch.bool, device=state.device)
+        return tokens, masks  # (B, L), (B, L)
+
+    def _padded(self, state: torch.Tensor) -> torch.Tensor:
+        if self.pad_state_to is None or state.shape[1] >= self.pad_state_to:
+            return state
+        return torch.nn.functional.pad(state, (0, self.pad_state_to - state.shape[1]))
+
+    def _encode_one(self, task: str, state_bins: np.ndarray) -> tuple[list[int], list[bool]]:
+        ids = self.text_tokenizer.encode(format_prompt(task, state_bins), add_bos=True)
+        if len(ids) > self.max_token_len:
+            warnings.warn(f"prompt of {len(ids)} tokens truncated to max_token_len={self.max_token_len}: {task!r}",
+                          stacklevel=3)
+            ids = ids[: self.max_token_len]
+        n_pad = self.max_token_len - len(ids)
+        return ids + [self.text_tokenizer.pad_id] * n_pad, [True] * len(ids) + [False] * n_pad

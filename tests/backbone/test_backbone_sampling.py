@@ -1,0 +1,56 @@
+"""KV-cached sampling equals uncached sampling; extra prefix tokens; the vision hooks."""
+
+import copy
+
+import torch
+from backbone_testing import make_obs
+
+from tau.backbone import run_vision_tower
+
+
+def test_kv_cached_sampling_equals_uncached(tiny_model):
+    obs = make_obs(tiny_model, 3)
+    noise = torch.randn(3, tiny_model.config.action_horizon, 32, generator=torch.Generator().manual_seed(2))
+    cached = tiny_model.sample_actions(obs, noise=noise, num_steps=10, use_kv_cache=True)
+    uncached = tiny_model.sample_actions(obs, noise=noise, num_steps=10, use_kv_cache=False)
+    assert cached.shape == (3, tiny_model.config.action_horizon, tiny_model.config.action_dim)
+    torch.testing.assert_close(cached, uncached, atol=1e-5, rtol=1e-5)
+    assert not torch.allclose(cached, noise[..., :8])  # the flow moved the sample
+
+
+def test_sampling_depends_on_the_prefix(tiny_model):
+    obs = make_obs(tiny_model, 2)
+    other = dict(obs, images=[img.flip(-1) for img in obs["images"]])
+    noise = torch.randn(2, tiny_model.config.action_horizon, 32)
+    actions, flipped = tiny_model.sample_actions(obs, noise=noise), tiny_model.sample_actions(other, noise=noise)
+    assert not torch.allclose(actions, flipped)
+
+
+def test_extra_prefix_tokens(tiny_model):
+    obs = make_obs(tiny_model, 2)
+    noise = torch.randn(2, tiny_model.config.action_horizon, 32)
+    embs = torch.randn(2, 4, tiny_model.vlm_width)
+    pad = torch.tensor([[True, True, False, False], [True, True, True, True]])
+    with_extra = tiny_model.sample_actions(obs, noise=noise, extra_prefix=(embs, pad))
+    uncached = tiny_model.sample_actions(obs, noise=noise, extra_prefix=(embs, pad), use_kv_cache=False)
+    torch.testing.assert_close(with_extra, uncached, atol=1e-5, rtol=1e-5)
+    assert not torch.allclose(with_extra, tiny_model.sample_actions(obs, noise=noise))
+    # padded extra tokens are invisible
+    embs2 = embs.clone()
+    embs2[0, 2:] = 7.0
+    torch.testing.assert_close(tiny_model.sample_actions(obs, noise=noise, extra_prefix=(embs2, pad)), with_extra)
+    prefix = tiny_model.embed_prefix(obs, (embs, pad))
+    assert torch.equal(prefix.embs[:, -4:], embs)  # appended last and not rescaled
+
+
+def test_vision_hooks_and_deepcopied_tower(tiny_model):
+    cfg = tiny_model.config
+    img = torch.rand(2, 3, cfg.image_size, cfg.image_size) * 2 - 1
+    feats = tiny_model.vision_features(img)
+    assert feats.shape == (2, cfg.num_image_tokens, tiny_model.vision_width)
+    assert tiny_model.embed_image(img).shape == (2, cfg.num_image_tokens, tiny_model.vlm_width)
+    tower = copy.deepcopy(tiny_model.vision_tower)
+    torch.testing.assert_close(run_vision_tower(tower, img), feats)
+    big = torch.rand(1, 3, 2 * cfg.image_size, 2 * cfg.image_size)
+    assert run_vision_tower(tower, big, interpolate_pos_encoding=True).shape == (1, 4 * cfg.num_image_tokens,
+                                                                                tiny_model.vision_width)
