@@ -1,0 +1,205 @@
+"""Video streams of a LeRobot v3 data set: encode episodes into concatenated mp4 files, and
+decode frames by timestamp.
+
+Frame i of an episode lives at `from_timestamp + i / fps` inside its (multi-episode) file.
+Decoding seeks to the keyframe at or before the first wanted timestamp and decodes forward;
+every returned frame's pts must be within half a frame period of the wanted timestamp,
+otherwise a `TimestampError` names the file and the timestamps.
+
+Codec choice: h264 (libx264, crf 18, near-lossless, decodable everywhere) is the default; AV1
+(libsvtav1 encode, libdav1d decode; LeRobot's default) is a switch. Measured on 2 CPU cores at
+224 px on synthetic footage (benchmarks/data_throughput.py): h264 encode ~640 f/s, decode ~1260 f/s;
+AV1 crf 30 encode ~540 f/s, decode ~4000 f/s and far smaller files — the synthetic frames are
+too easy to compress for a fair size/quality comparison, so re-measure on real footage before
+switching the default. A short GOP (2, as LeRobot) keeps random access cheap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from datamodules.errors import CorruptFileError, SchemaError, TimestampError
+
+_ENCODERS = {"h264": "libx264", "av1": "libsvtav1"}
+_PIX_FMTS = ("yuv420p", "yuv444p")
+
+
+@dataclass(frozen=True)
+class VideoConfig:
+    """How camera streams are encoded.
+
+    Args:
+        codec: "h264" (libx264, default: fastest decode on CPU) or "av1" (libsvtav1).
+        pix_fmt: "yuv420p" (what every player reads; needs even width and height) or "yuv444p".
+        crf: constant rate factor; lower is higher quality (h264 18 is visually lossless).
+        gop: keyframe interval in frames; small means cheap random access.
+        preset: encoder speed preset ("veryfast" for x264, a number 0-13 for svt-av1).
+    """
+
+    codec: str = "h264"
+    pix_fmt: str = "yuv420p"
+    crf: int = 18
+    gop: int = 2
+    preset: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.codec not in _ENCODERS:
+            raise ValueError(f"VideoConfig.codec={self.codec!r}; expected one of {sorted(_ENCODERS)}")
+        if self.pix_fmt not in _PIX_FMTS:
+            raise ValueError(f"VideoConfig.pix_fmt={self.pix_fmt!r}; expected one of {_PIX_FMTS}")
+        if not 0 <= self.crf <= 63:
+            raise ValueError(f"VideoConfig.crf={self.crf}; expected 0..63")
+        if self.gop < 1:
+            raise ValueError(f"VideoConfig.gop={self.gop}; expected >= 1")
+
+    @property
+    def encoder(self) -> str:
+        return _ENCODERS[self.codec]
+
+    def options(self) -> dict[str, str]:
+        preset = self.preset or ("veryfast" if self.codec == "h264" else "10")
+        # bf=0: no B-frames, so pts == frame counter and there is no edit-list start offset.
+        opts = {"crf": str(self.crf), "g": str(self.gop), "preset": preset}
+        if self.codec == "h264":
+            opts["bf"] = "0"
+        return opts
+
+
+class VideoFileWriter:
+    """Appends episodes of one camera to one mp4 file (frames uint8 (T, H, W, 3))."""
+
+    def __init__(self, path: Path, fps: int, height: int, width: int, config: VideoConfig) -> None:
+        if config.pix_fmt == "yuv420p" and (height % 2 or width % 2):
+            raise SchemaError(
+                "yuv420p video needs even height and width (use VideoConfig(pix_fmt='yuv444p'))",
+                file=path, value=(height, width),
+            )
+        self.path, self.fps, self.height, self.width, self.config = path, fps, height, width, config
+        self.num_frames = 0
+        self.bytes_written = 0
+        self._container = None
+        self._stream = None
+
+    def _open(self) -> None:
+        import av
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._container = av.open(str(self.path), mode="w")
+        stream = self._container.add_stream(self.config.encoder, rate=self.fps, options=self.config.options())
+        stream.width, stream.height, stream.pix_fmt = self.width, self.height, self.config.pix_fmt
+        stream.time_base = Fraction(1, self.fps)
+        self._stream = stream
+
+    def append(self, frames: np.ndarray) -> tuple[float, float]:
+        """Encode frames (T, H, W, 3) uint8; returns the episode's (from_timestamp, to_timestamp)."""
+        import av
+
+        if self._container is None:
+            self._open()
+        start = self.num_frames
+        for image in frames:
+            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
+            # explicit single-threaded conversion: swscale thread pools deadlock in forked children
+            frame = frame.reformat(format=self.config.pix_fmt, threads=1)
+            frame.pts = self.num_frames
+            self._mux(self._stream.encode(frame))
+            self.num_frames += 1
+        return start / self.fps, self.num_frames / self.fps
+
+    def _mux(self, packets) -> None:
+        for packet in packets:
+            self.bytes_written += packet.size
+            self._container.mux(packet)
+
+    def close(self) -> None:
+        if self._container is not None:
+            self._mux(self._stream.encode(None))
+            self._container.close()
+            self._container = None
+
+
+class VideoFrameReader:
+    """Lazily opened decoder for one video file; never pickle an open one (open per worker)."""
+
+    def __init__(self, path: str | Path, key: str | None = None) -> None:
+        self.path = Path(path)
+        self.key = key
+        self._container = None
+        self._stream = None
+
+    def __getstate__(self):
+        return {"path": self.path, "key": self.key, "_container": None, "_stream": None}
+
+    def _open(self) -> None:
+        import av
+
+        if not self.path.is_file():
+            raise CorruptFileError("video file missing", file=self.path, key=self.key)
+        try:
+            self._container = av.open(str(self.path))
+            self._stream = self._container.streams.video[0]
+        except (av.error.FFmpegError, IndexError) as err:
+            raise CorruptFileError(f"cannot open video ({err})", file=self.path, key=self.key) from err
+        self._stream.thread_type = "AUTO"
+
+    def close(self) -> None:
+        if self._container is not None:
+            self._container.close()
+            self._container = self._stream = None
+
+    def read(self, timestamps: Sequence[float], fps: float, episode: int | None = None) -> np.ndarray:
+        """Frames at the given timestamps (seconds in this file) -> uint8 (N, H, W, 3)."""
+        import av
+
+        if self._container is None:
+            self._open()
+        wanted = np.asarray(timestamps, dtype=np.float64)  # (N,)
+        order = np.argsort(wanted, kind="stable")
+        out: list[np.ndarray | None] = [None] * len(wanted)
+        tol = 0.5 / fps - 1e-9  # strictly less than half a period: the match is unique
+        try:
+            self._decode_into(wanted, order, out, tol, fps, episode)
+        except av.error.FFmpegError as err:
+            raise CorruptFileError(f"cannot decode video ({err})", file=self.path, key=self.key,
+                                   episode=episode) from err
+        return np.stack(out)  # (N, H, W, 3)
+
+    def _decode_into(self, wanted, order, out, tol, fps, episode) -> None:
+        i = 0
+        while i < len(order):
+            target = wanted[order[i]]
+            self._container.seek(max(int((target - tol) / self._stream.time_base), 0),
+                                 stream=self._stream, backward=True, any_frame=False)
+            i = self._decode_run(wanted, order, out, i, tol, fps, episode)
+
+    def _decode_run(self, wanted, order, out, i, tol, fps, episode) -> int:
+        """Decode forward from the current seek point, filling wanted frames; returns next i."""
+        for frame in self._container.decode(self._stream):
+            if frame.pts is None:
+                continue
+            t = float(frame.pts * self._stream.time_base)
+            if t > wanted[order[i]] + tol:
+                raise TimestampError(
+                    "no decoded frame within half a frame period of the wanted timestamp",
+                    file=self.path, key=self.key, episode=episode,
+                    value=f"wanted {wanted[order[i]]:.4f}s, next decoded {t:.4f}s",
+                    expected=f"|pts - timestamp| <= {0.5 / fps:.4f}s",
+                )
+            if abs(t - wanted[order[i]]) <= tol:
+                image = frame.to_ndarray(format="rgb24", threads=1)  # sws thread pools deadlock after fork
+                while i < len(order) and abs(t - wanted[order[i]]) <= tol:
+                    out[order[i]] = image
+                    i += 1
+                if i == len(order):
+                    return i
+                if wanted[order[i]] - t > 4.0:  # far ahead: seeking beats decoding through
+                    return i
+        raise TimestampError(
+            "video ended before the wanted timestamp", file=self.path, key=self.key, episode=episode,
+            value=f"wanted {wanted[order[i]]:.4f}s",
+        )
