@@ -1,0 +1,19 @@
+# The embedded default: a procedurally generated TacAura-like data set, made on first use and cached.
+_target_: datamodules.TacAuraDataModule
+_convert_: all
+root: ${paths.cache_dir}/synthetic-v1
+synthetic_if_missing: true
+synthetic_episodes: 40
+cameras: [front, side, wrist]
+target_cameras: ${tau_view_cameras:${ssl.view}}
+image_size: ${backbone.image_size}
+tactile_size: ${backbone.image_size}
+action_horizon: ${backbone.action_horizon}
+future_offsets: ${ssl.offsets}
+batch_size: 8
+num_workers: 0
+val_fraction: 0.1
+split_seed: 0
+augment: false
+seed: ${seed}
+pin_memory: false
