@@ -6,7 +6,7 @@ Measures (CPU only), prints, and writes benchmarks/results/data_throughput.json:
 - DataModule samples/s at the training resolution with 0 and 2 workers;
 - peak RSS of a process iterating the DataModule over a small and a 4x larger data set (the
   per-worker episode cache is bounded, so it must stay flat as the data set grows).
-The converter-speed section belongs to datamodules.convert (added there).
+- converter speed: seconds of raw recording converted per second (benchmarks/converter_speed.py).
 """
 
 from __future__ import annotations
@@ -161,10 +161,20 @@ def main() -> None:
     res["datamodule"] = {f"workers_{w}": iterate(small, w, args.image_size, args.samples, args.cache_mb) for w in (0, 2)}
     res["rss"] = {name: dict(iterate(root, 0, args.image_size, args.samples * 2, args.cache_mb), frames=n)
                   for name, root, n in (("8_episodes", small, 400), ("32_episodes", large, 1600))}
-    res["converter"] = None  # filled by datamodules.convert's benchmark section
+    res["converter"] = _load_sibling("converter_speed").bench_converter(write_json=False)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(res, indent=2))
     print(json.dumps(res, indent=2))
+
+
+def _load_sibling(name: str):
+    """benchmarks/ is a folder of scripts, not a package: load a sibling script by path."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parent / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 if __name__ == "__main__":

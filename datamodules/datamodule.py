@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import lightning as L
 import numpy as np
@@ -27,6 +27,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from datamodules.errors import CameraNotFoundError, DataError, MissingStreamError
 from datamodules.format import TACTILE_KEYS, LeRobotDataset
+from datamodules.sampler import ResumableSampler
 from datamodules.stats import (NORM_KEYS, Normalizer, StatsConfig, check_stats, check_tau_stats,
                                compute_stats, normalize_tactile, write_stats)
 from datamodules.transforms import (AugmentConfig, augment_image, is_wrist_camera, resize_with_pad,
@@ -50,8 +51,6 @@ class TacAuraDataConfig:
     split_seed: seed of the episode split; seed: seed of shuffling and augmentation.
     augment: π0.5 image augmentation on the policy cameras in training.
     max_offset_stats: Δ range of c̄ when the DataModule has to compute the stats itself.
-    synthetic_if_missing: generate the embedded synthetic set at root when root does not exist.
-    synthetic_episodes: its number of episodes.
     cache_mb: per-worker budget of decoded episodes kept in memory.
     """
 
@@ -70,8 +69,6 @@ class TacAuraDataConfig:
     seed: int = 0
     pin_memory: bool = False
     max_offset_stats: int = 16
-    synthetic_if_missing: bool = False
-    synthetic_episodes: int = 40
     cache_mb: float = 512.0
 
     def __post_init__(self) -> None:
@@ -82,8 +79,7 @@ class TacAuraDataConfig:
             self.tactile_size = self.image_size
         self._check_names("cameras", self.cameras, allow_empty=False)
         self._check_names("target_cameras", self.target_cameras, allow_empty=True)
-        for name in ("image_size", "tactile_size", "action_horizon", "batch_size", "max_offset_stats",
-                     "synthetic_episodes"):
+        for name in ("image_size", "tactile_size", "action_horizon", "batch_size", "max_offset_stats"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"TacAuraDataConfig.{name}={getattr(self, name)}; expected >= 1")
         if self.num_workers < 0:
@@ -115,28 +111,6 @@ def split_episodes(num_episodes: int, val_fraction: float, seed: int) -> tuple[l
     if val_fraction > 0 and num_episodes >= 2:
         n_val = min(max(n_val, 1), num_episodes - 1)
     return sorted(perm[n_val:].tolist()), sorted(perm[:n_val].tolist())
-
-
-class SeededShuffleSampler(Sampler):
-    """Shuffles frame indices per epoch and pairs each with a draw seed for its augmentation.
-
-    It runs in the main process, so order and seeds do not depend on the number of workers.
-    """
-
-    def __init__(self, num_items: int, seed: int) -> None:
-        self.num_items, self.seed, self.epoch = num_items, seed, 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return self.num_items
-
-    def __iter__(self):
-        rng = np.random.default_rng([self.seed, self.epoch])
-        self.epoch += 1
-        perm, seeds = rng.permutation(self.num_items), rng.integers(0, 2**62, self.num_items)
-        return iter(list(zip(perm.tolist(), seeds.tolist())))
 
 
 # ----------------------------------------------------------------------------- dataset
@@ -278,22 +252,25 @@ class TacAuraDataModule(L.LightningDataModule):
                  target_cameras: Sequence[str] = ("wrist",), image_size: int = 64, tactile_size: int | None = None,
                  action_horizon: int = 10, future_offsets: Sequence[int] = (3, 6, 9), batch_size: int = 8,
                  num_workers: int = 0, val_fraction: float = 0.1, split_seed: int = 0, augment: bool = False,
-                 seed: int = 0, pin_memory: bool = False, max_offset_stats: int = 16,
-                 synthetic_if_missing: bool = False, synthetic_episodes: int = 40, cache_mb: float = 512.0) -> None:
+                 seed: int = 0, pin_memory: bool = False, max_offset_stats: int = 16, cache_mb: float = 512.0,
+                 generator: Callable[[Path], Any] | None = None) -> None:
+        """`generator(root)`, when given, makes the data set at root or checks its cache (the embedded
+        synthetic set: `datamodules.synthetic.ensure_dataset`; the simulator's: `tau.sim.collect.ensure_dataset`,
+        both partially applied by the Hydra config); it runs in `prepare_data`."""
         super().__init__()
+        self.generator = generator
         self.config = TacAuraDataConfig(
             root=root, cameras=list(cameras), target_cameras=list(target_cameras), image_size=image_size,
             tactile_size=tactile_size, action_horizon=action_horizon, future_offsets=list(future_offsets),
             batch_size=batch_size, num_workers=num_workers, val_fraction=val_fraction, split_seed=split_seed,
-            augment=augment, seed=seed, pin_memory=pin_memory, max_offset_stats=max_offset_stats,
-            synthetic_if_missing=synthetic_if_missing, synthetic_episodes=synthetic_episodes, cache_mb=cache_mb)
+            augment=augment, seed=seed, pin_memory=pin_memory, max_offset_stats=max_offset_stats, cache_mb=cache_mb)
         self.reader: LeRobotDataset | None = None
         self.normalizer: Normalizer | None = None
         self.train_dataset: TacAuraDataset | None = None
         self.val_dataset: TacAuraDataset | None = None
         self.train_episodes: list[int] = []
         self.val_episodes: list[int] = []
-        self._train_sampler: SeededShuffleSampler | None = None
+        self._train_sampler: ResumableSampler | None = None
 
     @classmethod
     def from_config(cls, config: TacAuraDataConfig) -> "TacAuraDataModule":
@@ -301,23 +278,14 @@ class TacAuraDataModule(L.LightningDataModule):
 
     # --------------------------------------------------------------- preparation
     def prepare_data(self) -> None:
-        """Generate the synthetic set if asked and missing; compute stats a foreign set lacks."""
+        """Run the generator (if any); compute the stats a data set written elsewhere lacks."""
         root = Path(self.config.root)
-        if not root.exists() and self.config.synthetic_if_missing:
-            self._make_synthetic(root)
+        if self.generator is not None:
+            self.generator(root)
         reader = LeRobotDataset(root)
         if reader.stats is None or reader.tau_stats is None:
             config = StatsConfig(max_offset=self.config.max_offset_stats)
             write_stats(root, *compute_stats(reader, config))
-
-    def _make_synthetic(self, root: Path) -> None:
-        try:
-            from datamodules.synthetic import ensure_dataset
-        except ImportError as err:
-            raise DataError(f"synthetic_if_missing=True but datamodules.synthetic cannot be imported ({err})",
-                            file=root) from err
-        ensure_dataset(root, episodes=self.config.synthetic_episodes, seed=self.config.seed,
-                       image_size=self.config.image_size)
 
     def setup(self, stage: str | None = None) -> None:
         if self.reader is not None:
@@ -390,10 +358,11 @@ class TacAuraDataModule(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         self._require_setup()
-        self._train_sampler = SeededShuffleSampler(len(self.train_dataset), self.config.seed)
         trainer = getattr(self, "trainer", None)
-        if trainer is not None:
-            self._train_sampler.set_epoch(int(trainer.current_epoch))
+        rank, world = (trainer.global_rank, trainer.world_size) if trainer is not None else (0, 1)
+        self._train_sampler = ResumableSampler(len(self.train_dataset), self.config.batch_size, self.config.seed, rank, world)
+        if trainer is not None:  # resume: continue the sample stream where the checkpoint left it
+            self._train_sampler.set_start_batch(int(trainer.global_step) * int(trainer.accumulate_grad_batches))
         return self._loader(self.train_dataset, self._train_sampler)
 
     def val_dataloader(self) -> DataLoader | list:

@@ -1,9 +1,14 @@
-# The embedded default: a procedurally generated TacAura-like data set, made on first use and cached.
+# The embedded default: a procedurally generated TacAura-like data set, made on first use and cached
+# (regenerated when its parameters change).
 _target_: datamodules.TacAuraDataModule
 _convert_: all
 root: ${paths.cache_dir}/synthetic-v1
-synthetic_if_missing: true
-synthetic_episodes: 40
+generator:
+  _target_: datamodules.synthetic.ensure_dataset
+  _partial_: true
+  episodes: 40
+  seed: 0
+  image_size: ${backbone.image_size}
 cameras: [front, side, wrist]
 target_cameras: ${tau_view_cameras:${ssl.view}}
 image_size: ${backbone.image_size}

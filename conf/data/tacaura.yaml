@@ -3,7 +3,7 @@ defaults:
   - synthetic
 
 root: ???
-synthetic_if_missing: false
+generator: null
 batch_size: 32
 num_workers: 8
 augment: true

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -88,7 +91,8 @@ def test_episode_split_is_disjoint_and_seeded():
 
 def test_no_val_frame_in_train(tiny_root):
     dm = _dm(tiny_root, val_fraction=0.25)
-    train_eps = {int(e) for b in dm.train_dataloader() for e in b["episode_index"]}
+    one_epoch = math.ceil(len(dm.train_dataset) / dm.config.batch_size)  # the train stream is infinite
+    train_eps = {int(e) for b in itertools.islice(dm.train_dataloader(), one_epoch) for e in b["episode_index"]}
     val_eps = {int(e) for b in dm.val_dataloader() for e in b["episode_index"]}
     assert train_eps == set(dm.train_episodes) and val_eps == set(dm.val_episodes) and not train_eps & val_eps
 

@@ -24,7 +24,7 @@ def compose_train(overrides: list[str], output_dir: Path, data_root: Path | None
     """The composed train config with paths pointed into the test's temp dir."""
     register_resolvers()
     GlobalHydra.instance().clear()
-    extra = [] if data_root is None else [f"data.root={data_root}", "data.synthetic_if_missing=false", "data.batch_size=2"]
+    extra = [] if data_root is None else [f"data.root={data_root}", "data.generator=null", "data.batch_size=2"]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("train", overrides=[*overrides, *extra], return_hydra_config=True)
     HydraConfig.instance().set_config(cfg)

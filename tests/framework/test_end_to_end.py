@@ -43,7 +43,7 @@ def data_root(tmp_path_factory) -> Path:
 
 
 def test_resume_after_kill_9_continues_the_same_trajectory(tmp_path, data_root):
-    common = [f"data.root={data_root}", "data.synthetic_if_missing=false", "data.batch_size=2",
+    common = [f"data.root={data_root}", "data.generator=null", "data.batch_size=2",
               "trainer.max_steps=12", "trainer.log_every_n_steps=1", "trainer.val_check_interval=100",
               "callbacks.model_checkpoint.every_n_train_steps=3", "test_after_fit=false"]
     _run(_train_cmd(*common, f"hydra.run.dir={tmp_path / 'reference'}"), tmp_path)
@@ -92,7 +92,7 @@ def test_multirun_ablations_and_the_notebook(tmp_path, data_root):
 
     sweep = tmp_path / "sweep"
     _run(_train_cmd("-m", "ablation=full,no_action_seq,no_ssl,no_tactile", f"data.root={data_root}",
-                    "data.synthetic_if_missing=false", "data.batch_size=2", "trainer.max_steps=4",
+                    "data.generator=null", "data.batch_size=2", "trainer.max_steps=4",
                     "trainer.log_every_n_steps=1", "trainer.val_check_interval=2", "trainer.limit_val_batches=1",
                     f"hydra.sweep.dir={sweep}"), tmp_path)
     jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and (p / "csv").exists())
@@ -113,7 +113,7 @@ def test_ddp_two_cpu_processes(tmp_path, data_root):
     run = tmp_path / "ddp"
     _run(_train_cmd("trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2", "trainer.precision=32-true",
                     "trainer.max_steps=3", "trainer.log_every_n_steps=1", "trainer.val_check_interval=3",
-                    "trainer.limit_val_batches=1", f"data.root={data_root}", "data.synthetic_if_missing=false",
+                    "trainer.limit_val_batches=1", f"data.root={data_root}", "data.generator=null",
                     "data.batch_size=2", "test_after_fit=false", f"hydra.run.dir={run}"), tmp_path)
     ckpt = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert ckpt["global_step"] == 3

@@ -1,0 +1,25 @@
+# TacAura-Sim: the four tasks collected by the scripted experts in MuJoCo (pip install -e .[sim]),
+# made on first use and cached (re-collected when its parameters change).
+_target_: datamodules.TacAuraDataModule
+_convert_: all
+root: ${paths.cache_dir}/sim-v1
+generator:
+  _target_: tau.sim.collect.ensure_dataset
+  _partial_: true
+  tasks: all
+  episodes_per_task: 10
+  seed: 0
+  image_size: ${backbone.image_size}
+cameras: [front, side, wrist]
+target_cameras: ${tau_view_cameras:${ssl.view}}
+image_size: ${backbone.image_size}
+tactile_size: ${backbone.image_size}
+action_horizon: ${backbone.action_horizon}
+future_offsets: ${ssl.offsets}
+batch_size: 8
+num_workers: 0
+val_fraction: 0.1
+split_seed: 0
+augment: false
+seed: ${seed}
+pin_memory: false
