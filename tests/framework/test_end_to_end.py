@@ -117,3 +117,22 @@ def test_ddp_two_cpu_processes(tmp_path, data_root):
                     "data.batch_size=2", "test_after_fit=false", f"hydra.run.dir={run}"), tmp_path)
     ckpt = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert ckpt["global_step"] == 3
+
+
+def test_sim_collect_train_evaluate(tmp_path):
+    """TacAura-Sim end to end: expert demos -> tiny τ -> closed-loop evaluation with stage-wise success."""
+    import json
+
+    pytest.importorskip("mujoco")
+    run = tmp_path / "sim_run"
+    _run(_train_cmd("data=sim", "data.generator.tasks=plug_insertion,stamp_press", "data.generator.episodes_per_task=2",
+                    "data.val_fraction=0.25", "data.batch_size=2", "trainer.max_steps=4", "trainer.val_check_interval=4",
+                    "trainer.limit_val_batches=1", "test_after_fit=false", f"paths.cache_dir={tmp_path / 'cache'}",
+                    f"hydra.run.dir={run}"), tmp_path, timeout=1200)
+    out = tmp_path / "eval"
+    _run([sys.executable, str(REPO / "eval.py"), f"ckpt={run / 'checkpoints' / 'last.ckpt'}", "tasks=plug_insertion,stamp_press",
+          "trials=2", "workers=0", "videos=1", "image_size=64", f"out={out}"], tmp_path, timeout=1200)
+    results = json.loads((out / "results.json").read_text())
+    text = json.dumps(results)
+    assert "plug_insertion" in text and "stamp_press" in text
+    assert list(out.glob("**/*.mp4")), "no rollout video saved"
