@@ -202,6 +202,7 @@ class Pi05Model(nn.Module):
         _check_shape("noise", x, shape)
         cache = self.fill_prefix_cache(prefix) if use_kv_cache else None
         dt = -1.0 / num_steps
+        noise_pad = x[..., cfg.action_dim:].clone()  # (B, H, A - a)
         for t in euler_times(num_steps):
             time = torch.full((b,), t, device=x.device, dtype=x.dtype)
             if cache is None:
@@ -209,6 +210,10 @@ class Pi05Model(nn.Module):
             else:
                 v_t = self.predict_velocity_cached(prefix, cache, x, time)
             x = x + dt * v_t
+            if not cfg.loss_over_padded_dims:
+                # The masked loss never trains the padded dims' velocity, so integrating it would drift
+                # the padded inputs off what training showed (x_t = t * noise there): keep them on that path.
+                x = torch.cat([x[..., : cfg.action_dim], (t + dt) * noise_pad], dim=-1)
         return x[..., : cfg.action_dim]
 
     def _pad_actions(self, actions: torch.Tensor) -> torch.Tensor:
