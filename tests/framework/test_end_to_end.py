@@ -141,3 +141,20 @@ def test_sim_collect_train_evaluate(tmp_path):
     text = json.dumps(results)
     assert "plug_insertion" in text and "stamp_press" in text
     assert list(out.glob("**/*.mp4")), "no rollout video saved"
+
+
+def test_sim_raw_recording_through_the_converter(tmp_path):
+    """Raw multi-rate streams from the simulator (15/40/100 Hz, offsets, jitter) -> converter -> 10 Hz data set."""
+    pytest.importorskip("mujoco")
+    from datamodules.format import LeRobotDataset
+
+    raw, out = tmp_path / "raw", tmp_path / "converted"
+    _run([sys.executable, "-m", "tau.sim.collect", "task=plug_insertion", "episodes=1", f"out={raw}", "--raw"], tmp_path)
+    proc = _run([sys.executable, "-m", "datamodules.convert", "--raw", str(raw), "--out", str(out), "--fps", "10",
+                 "--task", "insert the plug into the socket", "--no-progress"], tmp_path)
+    assert "1 converted, 0 rejected" in proc.stdout
+    ds = LeRobotDataset(out)
+    assert ds.num_episodes == 1 and ds.num_frames > 30
+    assert ds.tasks == ["insert the plug into the socket"]
+    frame = ds.frame(0, ["observation.tactile.left", "observation.state", "action"])
+    assert frame["observation.tactile.left"].shape[0] == 3 and frame["action"].shape == (8,)
