@@ -44,6 +44,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from datamodules.stats import tactile_change_norm
+from tau.backbone import run_vision_tower
 
 VIEWS = {"wrist": ("wrist",), "front": ("front",), "dual": ("front", "wrist")}
 TARGET_ENCODERS = ("frozen", "online")
@@ -241,8 +242,6 @@ class PredictiveBranch(nn.Module):
         """E_vis on target images (B', 3, R, R) -> cell latents (B', G, D), never differentiated."""
         with torch.no_grad():
             if self.target_encoder is not None:
-                from tau.backbone import run_vision_tower
-
                 feats = run_vision_tower(self.target_encoder, images)
             else:
                 feats = self._online_features(images)

@@ -6,6 +6,7 @@ import torch
 from tau.model import TauConfig, TauModel
 from tau.testing import make_batch  # noqa: F401  (re-exported for the tests)
 
+
 def make_model(seed: int = 0, **overrides) -> TauModel:
     torch.manual_seed(seed)
     cfg = TauConfig(**overrides)
