@@ -104,7 +104,9 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
     objects = {"cfg": cfg, "datamodule": dm, "model": module, "trainer": trainer}
     try:
         if cfg.get("train", True):
-            trainer.fit(module, datamodule=dm, ckpt_path=_resolve_ckpt_path(cfg))
+            # Our checkpoints hold the (partial) optimizer/scheduler factories in their hyper-parameters, so
+            # they are full pickles: only resume from checkpoints you trust.
+            trainer.fit(module, datamodule=dm, ckpt_path=_resolve_ckpt_path(cfg), weights_only=False)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
         if cfg.get("test_after_fit", True) and not trainer.fast_dev_run:
             val = trainer.validate(module, datamodule=dm, verbose=False)
