@@ -6,4 +6,6 @@ devices: auto
 strategy:
   _target_: lightning.pytorch.strategies.DDPStrategy
   process_group_backend: null     # nccl on GPU; gloo is picked automatically on CPU
-  find_unused_parameters: false
+  # The VLM's last-layer MLP and final norm never reach the action loss (the expert reads only the
+  # prefix keys/values), so DDP must expect parameters without gradients.
+  find_unused_parameters: true

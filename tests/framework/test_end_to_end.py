@@ -130,7 +130,7 @@ def test_sim_collect_train_evaluate(tmp_path):
 
     pytest.importorskip("mujoco")
     run = tmp_path / "sim_run"
-    _run(_train_cmd("data=sim", "data.generator.tasks=plug_insertion,stamp_press", "data.generator.episodes_per_task=2",
+    _run(_train_cmd("data=sim", "data.generator.tasks='plug_insertion,stamp_press'", "data.generator.episodes_per_task=2",
                     "data.val_fraction=0.25", "data.batch_size=2", "trainer.max_steps=4", "trainer.val_check_interval=4",
                     "trainer.limit_val_batches=1", "test_after_fit=false", f"paths.cache_dir={tmp_path / 'cache'}",
                     f"hydra.run.dir={run}"), tmp_path, timeout=1200)
