@@ -98,3 +98,13 @@ def test_unknown_ablation_fails_loudly(tmp_path, tiny_root):
 def test_conf_tree_has_the_groups_of_the_design():
     for group in ("model", "backbone", "data", "trainer", "logger", "callbacks", "experiment", "paths", "hydra", "optim", "debug"):
         assert (CONF_DIR / group).is_dir(), group
+
+
+def test_two_sweeps_never_share_a_directory(tmp_path):
+    from omegaconf import OmegaConf
+
+    dirs = set()
+    for _ in range(3):
+        cfg = compose_train([], tmp_path, hydra_node=True)
+        dirs.add(OmegaConf.select(cfg, "hydra.sweep.dir"))
+    assert len(dirs) == 3 and all("multiruns" in d for d in dirs)
