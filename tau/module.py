@@ -15,23 +15,18 @@ import functools
 import lightning as L
 import torch
 
+from datamodules.datamodule import ACTION_KEY
 from datamodules.stats import Normalizer
+from tau.backbone.flow import sample_time
 from tau.metrics import MaskedActionMSE
 from tau.model import TauConfig, TauModel, build_dataclass
 
-ACTION_KEY, STATE_KEY = "action", "observation.state"
 
 
 def step_generator(seed: int, step: int, rank: int, device: torch.device) -> torch.Generator:
     gen = torch.Generator(device=device)
     gen.manual_seed((seed * 1_000_003 + step * 8191 + rank) % (2**63 - 1))
     return gen
-
-
-def sample_flow_time(batch_size: int, gen: torch.Generator, device: torch.device) -> torch.Tensor:
-    """t ~ Beta(1.5, 1) * 0.999 + 0.001 (pi05.md). Beta(a, 1) has CDF x^a, so t = u^(1/a) exactly."""
-    u = torch.rand(batch_size, generator=gen, device=device)
-    return u.pow(1.0 / 1.5) * 0.999 + 0.001
 
 
 class TauModule(L.LightningModule):
@@ -72,7 +67,7 @@ class TauModule(L.LightningModule):
         gen = step_generator(self.hparams.seed, step, rank, self.device)
         bcfg = self.model.backbone.config
         noise = torch.randn((b, bcfg.action_horizon, bcfg.max_action_dim), generator=gen, device=self.device)  # (B, H, 32)
-        return noise, sample_flow_time(b, gen, self.device)
+        return noise, sample_time(b, self.device, generator=gen)
 
     def training_step(self, batch: dict, batch_idx: int) -> dict:
         noise, time = self._noise_and_time(batch, self.global_step, self.global_rank)

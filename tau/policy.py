@@ -16,7 +16,8 @@ import torch
 
 from datamodules.stats import normalize_tactile
 from datamodules.transforms import resize_with_pad, to_signed, uint8_to_float
-from tau.module import ACTION_KEY, STATE_KEY, TauModule
+from datamodules.datamodule import ACTION_KEY, STATE_KEY
+from tau.module import TauModule
 
 SENSORS = ("left", "right")
 

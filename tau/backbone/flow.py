@@ -22,11 +22,16 @@ TIME_SCALE, TIME_OFFSET = 0.999, 0.001  # keeps t away from 0, where the target 
 MIN_PERIOD, MAX_PERIOD = 4e-3, 4.0
 
 
-def sample_time(batch_size: int, device: torch.device | str = "cpu") -> torch.Tensor:
-    """(B,) flow times from the reference Beta(1.5, 1) (favours the noisy end)."""
-    beta = torch.distributions.Beta(torch.tensor(TIME_BETA_ALPHA, device=device),
-                                    torch.tensor(TIME_BETA_BETA, device=device))
-    return beta.sample((batch_size,)) * TIME_SCALE + TIME_OFFSET
+def sample_time(batch_size: int, device: torch.device | str = "cpu",
+                generator: torch.Generator | None = None) -> torch.Tensor:
+    """(B,) flow times from the reference Beta(1.5, 1) (favours the noisy end).
+
+    Beta(a, 1) has CDF x^a, so t = u^(1/a) with u ~ U(0, 1) is exact and takes a generator
+    (reproducible per-step draws for resumable training).
+    """
+    assert TIME_BETA_BETA == 1.0, "the inverse-CDF draw below is exact only for Beta(a, 1)"
+    u = torch.rand(batch_size, device=device, generator=generator)
+    return u.pow(1.0 / TIME_BETA_ALPHA) * TIME_SCALE + TIME_OFFSET
 
 
 def sample_noise(shape: tuple[int, ...], device: torch.device | str = "cpu",
