@@ -30,8 +30,7 @@ def make_batch(model: Pi05Model, batch: int, num_images: int) -> tuple[dict, tor
     r = cfg.image_size
     images = [torch.rand(batch, 3, r, r) * 2 - 1 for _ in range(num_images)]
     masks = [torch.ones(batch, dtype=torch.bool) for _ in range(num_images)]
-    tokens, token_masks = model.tokenizer.encode_prompts([TASK] * batch, torch.rand(batch, cfg.action_dim) * 2 - 1)
-    obs = {"images": images, "image_masks": masks, "tokens": tokens, "token_masks": token_masks}
+    obs = model.observation(images, masks, [TASK] * batch, torch.rand(batch, cfg.action_dim) * 2 - 1)
     return obs, torch.rand(batch, cfg.action_horizon, cfg.action_dim) * 2 - 1
 
 

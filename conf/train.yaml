@@ -7,7 +7,7 @@ defaults:
   - backbone: tiny
   - model: tau
   - optim: quick
-  - data: synthetic
+  - data: sim
   - trainer: cpu
   - logger: csv
   - callbacks: default

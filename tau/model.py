@@ -119,14 +119,9 @@ class TauModel(nn.Module):
         missing = [c for c in self.cfg.cameras if c not in batch["images"]]
         if missing:
             raise KeyError(f"batch lacks policy camera(s) {missing}; it has {sorted(batch['images'])}")
-        tokens, token_masks = self.backbone.tokenizer.encode_prompts(list(batch["task"]), batch["state"])
-        device = batch["state"].device
-        return {
-            "images": [batch["images"][c] for c in self.cfg.cameras],
-            "image_masks": [batch["image_masks"][c] for c in self.cfg.cameras],
-            "tokens": tokens.to(device),
-            "token_masks": token_masks.to(device),
-        }
+        return self.backbone.observation([batch["images"][c] for c in self.cfg.cameras],
+                                         [batch["image_masks"][c] for c in self.cfg.cameras],
+                                         list(batch["task"]), batch["state"])
 
     def tactile_tokens(self, batch: dict) -> torch.Tensor | None:
         """Z_touch (B, 2N, W_vlm), or None without the tactile module."""

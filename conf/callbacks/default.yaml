@@ -3,7 +3,7 @@ model_checkpoint:
   dirpath: ${paths.output_dir}/checkpoints
   filename: "step_{step:06d}"
   auto_insert_metric_name: false
-  every_n_train_steps: 100
+  every_n_train_steps: ${trainer.val_check_interval}  # one checkpoint per validation
   save_last: true
   save_top_k: -1
 ssl_terms:

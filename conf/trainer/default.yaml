@@ -1,7 +1,7 @@
 _target_: lightning.pytorch.Trainer
 default_root_dir: ${paths.output_dir}
-max_steps: 300
-val_check_interval: 100          # in optimizer steps (check_val_every_n_epoch: null)
+max_steps: 1000                  # tiny τ starts reading the state after ~500 steps (README, Learnability)
+val_check_interval: 250          # in optimizer steps (check_val_every_n_epoch: null)
 check_val_every_n_epoch: null
 limit_val_batches: 8
 num_sanity_val_steps: 0

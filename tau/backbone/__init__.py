@@ -1,8 +1,7 @@
 """π0.5 backbone (PaliGemma + Gemma action expert, flow matching); see docs/interfaces.md "Backbone".
 
     model = Pi05Model(Pi05Config.from_size("tiny"))              # "tiny" | "small" | "pi05"
-    tokens, masks = model.tokenizer.encode_prompts(tasks, state)  # state normalized (B, S)
-    obs = {"images": [...], "image_masks": [...], "tokens": tokens, "token_masks": masks}
+    obs = model.observation(images, image_masks, tasks, state)   # state normalized (B, S)
     per_step = model.compute_loss(obs, actions)                   # (B, H)
     actions = model.sample_actions(obs)                           # (B, H, action_dim)
     feats = run_vision_tower(copy.deepcopy(model.vision_tower), tactile_maps)  # (B, N, W_vis)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 ATTN_IMPLEMENTATIONS = ("sdpa", "eager")
 TOKENIZERS = ("byte", "sentencepiece")
+STATE_ENCODINGS = ("text", "continuous")
 BYTE_VOCAB_SIZE = 259  # 256 bytes + pad, bos, eos (see tokenizer.ByteTokenizer)
 
 
@@ -94,6 +95,12 @@ class Pi05Config:
         vocab_size: token embedding rows (257152 for PaliGemma).
         tokenizer: "byte" (no files, tiny/small) or "sentencepiece" (needs `tokenizer_path`).
         tokenizer_path: SentencePiece model file for tokenizer="sentencepiece".
+        state_encoding: "text" = the reference: the state's 256 bins written into the prompt;
+            "continuous" = the prompt carries the task only and the normalized state enters as one
+            prefix token `state_proj(state)` (π0's state projection, placed where π0.5 puts the
+            state: after the language tokens). Randomly initialized models (tiny, small) cannot
+            learn to read numbers in the prompt from a few hundred demonstrations, so they default
+            to "continuous"; `pi05` (pretrained Gemma) keeps "text". See the README, "Learnability".
         action_dim: real action (and state) dims of the robot.
         max_action_dim: padded action/state width the model sees (32 in the reference).
         action_horizon: actions per chunk (reference 50; our 10 Hz data uses 10).
@@ -113,6 +120,7 @@ class Pi05Config:
     vocab_size: int
     tokenizer: str = "byte"
     tokenizer_path: str | None = None
+    state_encoding: str = "text"
     # robot / data
     action_dim: int = 8
     max_action_dim: int = 32
@@ -142,6 +150,8 @@ class Pi05Config:
         if self.attn_implementation not in ATTN_IMPLEMENTATIONS:
             raise ValueError(f"Pi05Config.attn_implementation={self.attn_implementation!r}; "
                              f"expected one of {ATTN_IMPLEMENTATIONS}")
+        if self.state_encoding not in STATE_ENCODINGS:
+            raise ValueError(f"Pi05Config.state_encoding={self.state_encoding!r}; expected one of {STATE_ENCODINGS}")
         if self.tokenizer not in TOKENIZERS:
             raise ValueError(f"Pi05Config.tokenizer={self.tokenizer!r}; expected one of {TOKENIZERS}")
         if self.tokenizer == "byte" and self.vocab_size < BYTE_VOCAB_SIZE:
@@ -181,14 +191,15 @@ SIZES: dict[str, Pi05Config] = {
         vision=SiglipSpec(width=128, depth=2, mlp_dim=256, num_heads=4, patch_size=16),
         vlm=GemmaSpec(width=128, depth=3, mlp_dim=512, num_heads=4, num_kv_heads=1, head_dim=32),
         expert=GemmaSpec(width=64, depth=3, mlp_dim=256, num_heads=4, num_kv_heads=1, head_dim=32),
-        image_size=64, vocab_size=BYTE_VOCAB_SIZE, max_token_len=128,  # byte prompts run ~90 ids
+        image_size=64, vocab_size=BYTE_VOCAB_SIZE, max_token_len=64,  # task-only byte prompts run ~60 ids
+        state_encoding="continuous",
         size_name="tiny",
     ),
     "small": Pi05Config(
         vision=SiglipSpec(width=384, depth=4, mlp_dim=1536, num_heads=6, patch_size=16),
         vlm=GemmaSpec(width=512, depth=4, mlp_dim=2048, num_heads=8, num_kv_heads=1, head_dim=64),
         expert=GemmaSpec(width=256, depth=4, mlp_dim=1024, num_heads=8, num_kv_heads=1, head_dim=64),
-        image_size=112, vocab_size=BYTE_VOCAB_SIZE, max_token_len=128,
+        image_size=112, vocab_size=BYTE_VOCAB_SIZE, max_token_len=64, state_encoding="continuous",
         size_name="small",
     ),
     "pi05": Pi05Config(

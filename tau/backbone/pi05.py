@@ -5,6 +5,8 @@ Reference facts implemented here (shared/reference/pi05.md):
   `embed_tokens(tokens) * sqrt(width)`; all ar = 0 (bidirectional). τ's extra prefix tokens (the
   tactile tokens) come after the language tokens, ar = 0, not scaled.
 - π0.5 suffix = `action_in_proj(x_t)` only (the state is in the prompt), ar = [1] + [0]*(H-1);
+  with `state_encoding="continuous"` (tiny/small) the prompt has no state and one prefix token
+  `state_proj(state padded to A)` follows the language tokens (ar = 0, not scaled);
   the time enters through `cond = silu(time_mlp_out(silu(time_mlp_in(sincos(t)))))` which drives
   every adaRMSNorm of the expert; `v_t = action_out_proj(expert output)`.
 - Flow matching and Euler sampling per `flow.py`; the prefix is run once into a KV cache and
@@ -14,7 +16,8 @@ Reference facts implemented here (shared/reference/pi05.md):
   `time_mlp_in`, `time_mlp_out`. There is no `lm_head` (unused by π0.5's action loss).
 
 Observation `obs` = {"images": list of (B, 3, R, R) in [-1, 1], "image_masks": list of (B,) bool,
-"tokens": (B, L) long, "token_masks": (B, L) bool}.
+"tokens": (B, L) long, "token_masks": (B, L) bool, "state": (B, S) normalized}; `Pi05Model.observation`
+builds it ("state" is read only with state_encoding="continuous").
 
 Legend: B batch, H action horizon, A = max_action_dim, a = action_dim, Np prefix tokens,
 W_vis / W_vlm / W_exp the vision, VLM and expert widths.
@@ -65,7 +68,8 @@ def build_prompt_tokenizer(config: Pi05Config) -> PromptTokenizer:
     if text.vocab_size > config.vocab_size:
         raise ValueError(f"tokenizer has {text.vocab_size} ids but Pi05Config.vocab_size={config.vocab_size}")
     pad_to = config.max_action_dim if config.pad_state_in_prompt else None
-    return PromptTokenizer(text, config.max_token_len, pad_state_to=pad_to)
+    return PromptTokenizer(text, config.max_token_len, pad_state_to=pad_to,
+                           state_in_prompt=config.state_encoding == "text")
 
 
 class Pi05Model(nn.Module):
@@ -78,6 +82,8 @@ class Pi05Model(nn.Module):
         self.action_out_proj = nn.Linear(width, config.max_action_dim)
         self.time_mlp_in = nn.Linear(width, width)
         self.time_mlp_out = nn.Linear(width, width)
+        if config.state_encoding == "continuous":
+            self.state_proj = nn.Linear(config.max_action_dim, config.vlm.width)
         self._tokenizer: PromptTokenizer | None = None
 
     # ---- parts τ reads -------------------------------------------------------------------------
@@ -99,11 +105,21 @@ class Pi05Model(nn.Module):
             self._tokenizer = build_prompt_tokenizer(self.config)
         return self._tokenizer
 
+    def observation(self, images: list[torch.Tensor], image_masks: list[torch.Tensor], tasks: list[str],
+                    state: torch.Tensor) -> dict:
+        """`obs` from camera images (B, 3, R, R), their masks (B,), task texts and normalized state (B, S)."""
+        tokens, token_masks = self.tokenizer.encode_prompts(list(tasks), state)
+        device = state.device
+        return {"images": list(images), "image_masks": list(image_masks), "tokens": tokens.to(device),
+                "token_masks": token_masks.to(device), "state": state}
+
     def parameter_counts(self) -> dict[str, int]:
         pg = self.paligemma_with_expert.paligemma.model
         parts = {"vision_tower": pg.vision_tower, "multi_modal_projector": pg.multi_modal_projector,
                  "language_model": pg.language_model, "gemma_expert": self.paligemma_with_expert.gemma_expert,
                  "action_time_heads": [self.action_in_proj, self.action_out_proj, self.time_mlp_in, self.time_mlp_out]}
+        if hasattr(self, "state_proj"):
+            parts["state_proj"] = self.state_proj
         counts = {name: _count(mods) for name, mods in parts.items()}
         counts["total"] = sum(p.numel() for p in self.parameters())
         return counts
@@ -121,6 +137,11 @@ class Pi05Model(nn.Module):
         embs = self.paligemma_with_expert.paligemma.model.language_model.embed_tokens(tokens)  # (B, L, W_vlm)
         return embs * math.sqrt(embs.shape[-1])
 
+    def embed_state(self, state: torch.Tensor) -> torch.Tensor:
+        """state_encoding="continuous": normalized state (B, S) -> one token (B, 1, W_vlm)."""
+        padded = F.pad(state, (0, self.config.max_action_dim - state.shape[1]))  # (B, A)
+        return self.state_proj(padded.to(self.state_proj.weight.dtype))[:, None, :]
+
     def embed_prefix(self, obs: dict, extra_prefix: ExtraPrefix | None = None) -> Prefix:
         _check_obs(obs, self.config)
         embs, pads = [], []
@@ -130,6 +151,9 @@ class Pi05Model(nn.Module):
             pads.append(present[:, None].expand(-1, tokens.shape[1]))
         embs.append(self.embed_language(obs["tokens"]))
         pads.append(obs["token_masks"])
+        if self.config.state_encoding == "continuous":
+            embs.append(self.embed_state(obs["state"]).to(embs[-1].dtype))
+            pads.append(torch.ones_like(obs["token_masks"][:, :1]))
         if extra_prefix is not None:
             _check_extra_prefix(extra_prefix, obs["tokens"].shape[0], self.vlm_width)
             embs.append(extra_prefix[0].to(embs[-1].dtype))
@@ -235,9 +259,16 @@ def _check_shape(name: str, x: torch.Tensor, shape: tuple[int, ...]) -> None:
 
 
 def _check_obs(obs: dict, config: Pi05Config) -> None:
-    missing = {"images", "image_masks", "tokens", "token_masks"} - set(obs)
+    required = {"images", "image_masks", "tokens", "token_masks"}
+    if config.state_encoding == "continuous":
+        required.add("state")
+    missing = required - set(obs)
     if missing:
-        raise ValueError(f"obs is missing keys {sorted(missing)}")
+        raise ValueError(f"obs is missing keys {sorted(missing)} (state_encoding={config.state_encoding!r}); "
+                         "build it with Pi05Model.observation")
+    if "state" in required and (obs["state"].ndim != 2 or obs["state"].shape[1] > config.max_action_dim):
+        raise ValueError(f"obs['state'] must be (B, S <= max_action_dim={config.max_action_dim}), "
+                         f"got {tuple(obs['state'].shape)}")
     if len(obs["images"]) != len(obs["image_masks"]) or not obs["images"]:
         raise ValueError(f"obs needs one image mask per image and at least one image, got "
                          f"{len(obs['images'])} images and {len(obs['image_masks'])} masks")

@@ -9,6 +9,9 @@ Reference facts implemented here (shared/reference/pi05.md, "State as language")
 - State width: openpi tokenizes before padding state to 32 dims, LeRobot pads first; the default
   here is openpi's (real width) and `Pi05Config.pad_state_in_prompt` selects LeRobot's.
 
+With `Pi05Config.state_encoding="continuous"` the prompt is `"Task: {text};\nAction: "` and the
+state enters the prefix as a projected token instead (pi05.py).
+
 The text tokenizer is an interface (`TextTokenizer`). `ByteTokenizer` needs no files (tiny/small);
 the PaliGemma SentencePiece model for real weights is a user-provided file.
 """
@@ -75,7 +78,10 @@ def clean_task(text: str) -> str:
     return text.strip().replace("_", " ").replace("\n", " ")
 
 
-def format_prompt(task: str, state_bins: np.ndarray) -> str:
+def format_prompt(task: str, state_bins: np.ndarray | None) -> str:
+    """The reference prompt; without bins (state_encoding="continuous") the task alone."""
+    if state_bins is None:
+        return f"Task: {clean_task(task)};\nAction: "
     state_str = " ".join(str(int(b)) for b in state_bins)
     return f"Task: {clean_task(task)}, State: {state_str};\nAction: "
 
@@ -83,10 +89,12 @@ def format_prompt(task: str, state_bins: np.ndarray) -> str:
 class PromptTokenizer:
     """`encode_prompts(tasks, state) -> (tokens (B, L) long, masks (B, L) bool)` with L = max_token_len."""
 
-    def __init__(self, text_tokenizer: TextTokenizer, max_token_len: int, pad_state_to: int | None = None) -> None:
+    def __init__(self, text_tokenizer: TextTokenizer, max_token_len: int, pad_state_to: int | None = None,
+                 state_in_prompt: bool = True) -> None:
         self.text_tokenizer = text_tokenizer
         self.max_token_len = max_token_len
         self.pad_state_to = pad_state_to
+        self.state_in_prompt = state_in_prompt
 
     @property
     def vocab_size(self) -> int:
@@ -95,7 +103,7 @@ class PromptTokenizer:
     def encode_prompts(self, tasks: list[str], state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if state.ndim != 2 or state.shape[0] != len(tasks):
             raise ValueError(f"state must be (B, S) with B = len(tasks) = {len(tasks)}, got {tuple(state.shape)}")
-        bins = discretize_state(self._padded(state))  # (B, S)
+        bins = discretize_state(self._padded(state)) if self.state_in_prompt else [None] * len(tasks)  # (B, S)
         rows = [self._encode_one(task, row) for task, row in zip(tasks, bins)]
         tokens = torch.tensor([ids for ids, _ in rows], dtype=torch.long, device=state.device)
         masks = torch.tensor([mask for _, mask in rows], dtype=torch.bool, device=state.device)
@@ -106,7 +114,7 @@ class PromptTokenizer:
             return state
         return torch.nn.functional.pad(state, (0, self.pad_state_to - state.shape[1]))
 
-    def _encode_one(self, task: str, state_bins: np.ndarray) -> tuple[list[int], list[bool]]:
+    def _encode_one(self, task: str, state_bins: np.ndarray | None) -> tuple[list[int], list[bool]]:
         ids = self.text_tokenizer.encode(format_prompt(task, state_bins), add_bos=True)
         if len(ids) > self.max_token_len:
             warnings.warn(f"prompt of {len(ids)} tokens truncated to max_token_len={self.max_token_len}: {task!r}",

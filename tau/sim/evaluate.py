@@ -31,6 +31,7 @@ import numpy as np
 from tau.sim.tasks import TASK_NAMES, VARIANTS, task_class
 
 POLICIES = ("auto", "ckpt", "expert", "replay", "zero")
+DEFAULT_IMAGE_SIZE = 128  # rendering for policies without a training resolution (expert, replay, zero)
 DISPLAY = {"plug_insertion": "Plug Insertion", "usb_insertion": "USB Insertion", "stamp_press": "Stamp Press",
            "whiteboard_erasing": "Whiteboard Erasing"}
 
@@ -44,7 +45,9 @@ class EvalConfig:
     tasks: "all" or a comma list; trials per task; seed of trial 0.
     replan_steps: actions executed per chunk (0 = the whole chunk).
     workers: parallel rollout processes (0 = in this process).
-    videos: rollouts saved per task; image_size: camera resolution given to the policy.
+    videos: rollouts saved per task; image_size: camera resolution rendered for the policy (0 = the
+        checkpoint's training resolution, which is also what `data=sim` collects at; 128 for the
+        privileged policies).
     name: the model's row label (default: the policy or checkpoint name).
     """
 
@@ -57,7 +60,7 @@ class EvalConfig:
     replan_steps: int = 5
     workers: int = 2
     videos: int = 2
-    image_size: int = 128
+    image_size: int = 0
     device: str = "cpu"
     out: str = "outputs/eval"
     name: str = ""
@@ -70,9 +73,9 @@ class EvalConfig:
             raise ValueError("EvalConfig: policy=ckpt needs ckpt=PATH")
         if self.variant not in VARIANTS:
             raise ValueError(f"EvalConfig.variant={self.variant!r}; expected one of {VARIANTS}")
-        if self.trials < 1 or self.replan_steps < 0 or self.workers < 0 or self.videos < 0:
+        if self.trials < 1 or min(self.replan_steps, self.workers, self.videos, self.image_size) < 0:
             raise ValueError(f"EvalConfig: trials={self.trials} must be >= 1 and replan_steps={self.replan_steps}, "
-                             f"workers={self.workers}, videos={self.videos} >= 0")
+                             f"workers={self.workers}, videos={self.videos}, image_size={self.image_size} >= 0")
         for t in self.task_list:
             task_class(t)  # raises with a did-you-mean
 
@@ -163,6 +166,7 @@ class _CkptPolicy:
         self.policy = load_policy(ckpt, device=device)
         self.action_horizon = getattr(self.policy, "action_horizon", None)
         self.cameras = tuple(getattr(self.policy, "cameras", ()) or ())
+        self.image_size = getattr(self.policy, "image_size", None)
 
     def bind(self, env, seed: int) -> None:
         self.policy.reset()
@@ -219,8 +223,9 @@ def _worker(job: dict) -> list[dict]:
     cfg = EvalConfig(**job["cfg"])
     policy = build_policy(cfg)
     cameras = tuple(getattr(policy, "cameras", ())) or EnvConfig().cameras  # render only what the policy reads
+    image_size = cfg.image_size or getattr(policy, "image_size", None) or DEFAULT_IMAGE_SIZE
     env = TacAuraEnv(EnvConfig(task=job["task"], variant=cfg.variant, variant_index=job["variant_index"],
-                               image_size=cfg.image_size, cameras=cameras, max_steps=cfg.max_steps or None))
+                               image_size=image_size, cameras=cameras, max_steps=cfg.max_steps or None))
     out = []
     for trial in job["trials"]:
         seed = cfg.seed + trial

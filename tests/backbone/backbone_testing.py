@@ -28,8 +28,7 @@ def make_obs(model: Pi05Model, batch: int, seed: int = 0, num_images: int = 2) -
         masks[-1][0] = False  # one missing camera exercises the image pad mask
     state = torch.rand(batch, model.config.action_dim, generator=gen) * 2 - 1
     tasks = [TASKS[i % len(TASKS)] for i in range(batch)]
-    tokens, token_masks = model.tokenizer.encode_prompts(tasks, state)
-    return {"images": images, "image_masks": masks, "tokens": tokens, "token_masks": token_masks}
+    return model.observation(images, masks, tasks, state)
 
 
 def make_actions(model: Pi05Model, batch: int, seed: int = 1) -> torch.Tensor:

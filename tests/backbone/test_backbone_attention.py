@@ -1,7 +1,10 @@
 """Prefix-LM + block-causal masks, position ids, SDPA vs eager, and what each stream may see."""
 
+import dataclasses
+
+import pytest
 import torch
-from backbone_testing import make_actions, make_obs
+from backbone_testing import TASKS, make_actions, make_obs, randomize_modulation
 
 from tau.backbone import Pi05Model
 from tau.backbone.attention import (attention, make_attention_mask, position_ids_from_pad,
@@ -100,3 +103,26 @@ def test_padded_tokens_and_missing_images_do_not_matter(tiny_model):
     changed["tokens"] = obs["tokens"].clone()
     changed["tokens"][:, 3] += 1
     assert not torch.allclose(tiny_model.compute_loss(changed, actions, noise=noise, time=time), base)
+
+
+def test_state_reaches_the_prefix_in_both_encodings(tiny_config):
+    """text: through the prompt tokens; continuous (tiny default): through one state_proj token."""
+    noise, time = torch.randn(2, tiny_config.action_horizon, 32), torch.tensor([0.4, 0.7])
+    for encoding, max_len in (("text", 128), ("continuous", 64)):  # the 8 state numbers need ~30 more ids
+        torch.manual_seed(0)
+        config = dataclasses.replace(tiny_config, state_encoding=encoding, max_token_len=max_len)
+        model = randomize_modulation(Pi05Model(config).eval())
+        obs, actions = make_obs(model, 2), make_actions(model, 2)
+        base = model.compute_loss(obs, actions, noise=noise, time=time)
+        moved = model.observation(obs["images"], obs["image_masks"], TASKS[:2], obs["state"] * -0.5)
+        assert not torch.allclose(model.compute_loss(moved, actions, noise=noise, time=time), base), encoding
+        n_prefix = model.embed_prefix(obs).embs.shape[1]
+        extra = 1 if encoding == "continuous" else 0
+        assert n_prefix == 2 * model.config.num_image_tokens + model.config.max_token_len + extra
+
+
+def test_continuous_state_needs_the_state_key(tiny_model):
+    obs = make_obs(tiny_model, 2)
+    del obs["state"]
+    with pytest.raises(ValueError, match="missing keys \\['state'\\].*Pi05Model.observation"):
+        tiny_model.compute_loss(obs, make_actions(tiny_model, 2))

@@ -34,6 +34,7 @@ KEY_FAMILIES = [
     r"(self_attn\.(q|k|v|o)_proj\.weight|mlp\.(gate|up|down)_proj\.weight|"
     r"(input_layernorm|post_attention_layernorm)\.dense\.(weight|bias)))",
     r"(action_in_proj|action_out_proj|time_mlp_in|time_mlp_out)\.(weight|bias)",
+    r"state_proj\.(weight|bias)",  # π0's name; only with state_encoding="continuous" (tiny/small)
 ]
 
 

@@ -72,8 +72,8 @@ def test_masked_loss_keeps_padded_dims_on_the_training_path():
     seen = []
     model.action_in_proj.register_forward_hook(lambda m, inp, out: seen.append(inp[0][..., cfg.action_dim:].clone()))
     b = 2
-    obs = {"images": [torch.zeros(b, 3, cfg.image_size, cfg.image_size)], "image_masks": [torch.ones(b, dtype=torch.bool)]}
-    obs["tokens"], obs["token_masks"] = model.tokenizer.encode_prompts(["task"] * b, torch.zeros(b, 8))
+    obs = model.observation([torch.zeros(b, 3, cfg.image_size, cfg.image_size)], [torch.ones(b, dtype=torch.bool)],
+                            ["task"] * b, torch.zeros(b, 8))
     noise = torch.randn(b, cfg.action_horizon, cfg.max_action_dim)
     model.sample_actions(obs, noise=noise, num_steps=5)
     assert len(seen) == 5

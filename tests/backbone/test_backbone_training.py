@@ -63,3 +63,32 @@ def test_tiny_model_overfits_eight_samples(tiny_config):
         losses.append(loss.item())
     first, last = sum(losses[:10]) / 10, sum(losses[-10:]) / 10
     assert last * 10 <= first, (first, last)
+
+
+@pytest.mark.slow
+def test_tiny_model_learns_to_read_the_state(tiny_config):
+    """Copy task (every action = the state, fresh random states each step): the from-scratch tiny
+    model with state_encoding="continuous" reads the state within 300 steps. (With "text" it did
+    not within 1,000 steps: sampled MSE 0.56 vs the mean predictor's 0.32; README, Learnability.)"""
+    torch.manual_seed(0)
+    model = Pi05Model(tiny_config).train()
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, betas=(0.9, 0.95), weight_decay=0.0)
+    r, h = tiny_config.image_size, tiny_config.action_horizon
+
+    def copy_batch(b: int, gen: torch.Generator):
+        state = torch.rand(b, tiny_config.action_dim, generator=gen) * 2 - 1
+        obs = model.observation([torch.zeros(b, 3, r, r)], [torch.ones(b, dtype=torch.bool)], ["copy"] * b, state)
+        return obs, state[:, None, :].expand(b, h, -1).clone()
+
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(300):
+        obs, actions = copy_batch(8, gen)
+        loss = model.compute_loss(obs, actions).mean()
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+    obs, actions = copy_batch(64, gen)
+    sampled_mse = ((model.eval().sample_actions(obs) - actions) ** 2).mean().item()
+    mean_predictor_mse = (actions ** 2).mean().item()  # the states are uniform on [-1, 1]: mean 0
+    assert sampled_mse < 0.25 * mean_predictor_mse, (sampled_mse, mean_predictor_mse)

@@ -75,20 +75,26 @@ def test_resume_after_kill_9_continues_the_same_trajectory(tmp_path, data_root):
 
 
 def test_default_command_trains_and_writes_a_complete_checkpoint(tmp_path):
-    """`python train.py` on the embedded default data set: the quick start's run.
+    """The quick start as written: `python train.py` (tiny τ on the embedded TacAura-Sim data set,
+    collected on first use), then `python eval.py` on the newest checkpoint.
 
-    It asserts learning (held-out flow-matching loss down by a third) and the run artifacts. It does
-    NOT assert the held-out action MSE below the mean predictor: the 300-step tiny model does not get
-    there yet (README "Known limitations"); the MSE and the mean predictor's are logged side by side.
+    Learning is asserted on held-out episodes: the flow-matching loss falls by a third and the
+    sampled action chunks end well below the mean predictor's MSE (measured 0.37x; README).
     """
-    _run(_train_cmd(f"hydra.run.dir={tmp_path / 'run'}", f"paths.cache_dir={tmp_path / 'cache'}"), tmp_path, timeout=1500)
-    m = _metrics(tmp_path / "run")
+    _run(_train_cmd(f"paths.cache_dir={tmp_path / 'cache'}"), tmp_path, timeout=1800)
+    (run,) = (tmp_path / "outputs" / "train" / "runs").iterdir()
+    m = _metrics(run)
     val_il = m["val/il"].dropna()
     assert len(val_il) >= 3 and val_il.iloc[-1] < 0.67 * val_il.iloc[0], val_il.tolist()
-    assert m["val/action_mse"].notna().any() and m["val/action_mse_mean_predictor"].notna().any()
-    for name in ("last.ckpt", "step_000100.ckpt", "config.yaml", "norm_stats.json", "tau_stats.json"):
-        assert (tmp_path / "run" / "checkpoints" / name).exists(), name
+    mse, mean_predictor = m["val/action_mse"].dropna().iloc[-1], m["val/action_mse_mean_predictor"].dropna().iloc[-1]
+    assert mse < 0.6 * mean_predictor, (mse, mean_predictor)
+    for name in ("last.ckpt", "step_000250.ckpt", "config.yaml", "norm_stats.json", "tau_stats.json"):
+        assert (run / "checkpoints" / name).exists(), name
     assert m.filter(like="ssl/weight_mean/").notna().any().all()
+
+    proc = _run([sys.executable, str(REPO / "eval.py"), "trials=1", "workers=0", "videos=0"], tmp_path, timeout=900)
+    assert "newest checkpoint" in proc.stdout and "Avg." in proc.stdout
+    assert (tmp_path / "outputs" / "eval" / "results.json").exists()
 
 
 def test_multirun_ablations_and_the_notebook(tmp_path, data_root):
