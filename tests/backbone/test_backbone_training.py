@@ -69,7 +69,7 @@ def test_tiny_model_overfits_eight_samples(tiny_config):
 def test_tiny_model_learns_to_read_the_state(tiny_config):
     """Copy task (every action = the state, fresh random states each step): the from-scratch tiny
     model with state_encoding="continuous" reads the state within 300 steps. (With "text" it did
-    not within 1,000 steps: sampled MSE 0.56 vs the mean predictor's 0.32; README, Learnability.)"""
+    not within 1,000 steps: sampled MSE 0.50 vs the mean predictor's 0.31; README, Learnability.)"""
     torch.manual_seed(0)
     model = Pi05Model(tiny_config).train()
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3, betas=(0.9, 0.95), weight_decay=0.0)

@@ -1,7 +1,10 @@
 """Every config composes and instantiates; every experiment and ablation runs one step."""
 
+import math
+
 import hydra
 import pytest
+import torch
 from omegaconf import OmegaConf
 
 from tau.ssl import VIEWS
@@ -108,3 +111,12 @@ def test_two_sweeps_never_share_a_directory(tmp_path):
         cfg = compose_train([], tmp_path, hydra_node=True)
         dirs.add(OmegaConf.select(cfg, "hydra.sweep.dir"))
     assert len(dirs) == 3 and all("multiruns" in d for d in dirs)
+
+
+def test_bf16_mixed_precision_runs_a_step_on_cpu(tmp_path, tiny_root):
+    """The GPU recipe's `bf16-mixed` through the whole τ graph (autocast on CPU here; no GPU in CI)."""
+    cfg = compose_train(["trainer.precision=bf16-mixed", *FAST], tmp_path, tiny_root)
+    metrics, objects = train(cfg)
+    assert objects["trainer"].precision == "bf16-mixed"
+    assert all(p.dtype == torch.float32 for p in objects["model"].parameters())  # master weights stay fp32
+    assert math.isfinite(metrics["train/loss"]) and math.isfinite(metrics["train/ssl"])
