@@ -6,8 +6,8 @@ The kinematic chain is the Franka Research 3 modified-DH table (Craig convention
 ``quat = RotX(alpha)`` in its parent and carries a hinge about its local z.
 Geometry is written here from primitives (capsules/boxes); nothing is copied from other models.
 
-Arm links do not collide (contype 0) — only the hand, the fingers and the pads do — which keeps
-the contact count, and so the physics cost, low; the scripted tasks never need link collisions.
+Links 2..7 collide with the table, the objects and the hand (contype 2 / conaffinity 1), not with
+each other; the base and link 1 do not collide (they sit on the table's mounting point).
 """
 
 from __future__ import annotations
@@ -17,6 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# Links 2..7 collide with the table and objects; the base and link 1 stand on the table's mounting
+# point and would touch it permanently.
+FIRST_COLLIDING_LINK = 2
 # (a, d, alpha) per joint, then the flange; metres, radians.
 FR3_MDH: tuple[tuple[float, float, float], ...] = (
     (0.0, 0.333, 0.0),
@@ -68,13 +71,16 @@ def _fmt(v) -> str:
     return " ".join(f"{x:.6g}" for x in v)
 
 
-def _link_geom(name: str, p0, p1, radius: float, rgba: str) -> str:
+def _link_geom(name: str, p0, p1, radius: float, rgba: str, collide: bool) -> str:
     p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    # contype 2 / conaffinity 1: a link touches the world's contype-1 geoms (table, objects, hand), never
+    # another link (2 & 1 = 0 both ways); adjacent links overlap at their joints by construction.
+    flags = 'contype="2" conaffinity="1"' if collide else 'contype="0" conaffinity="0"'
     if np.linalg.norm(p1 - p0) < 1e-6:
         return (f'<geom name="{name}" type="sphere" size="{radius}" pos="{_fmt(p0)}" rgba="{rgba}" '
-                f'contype="0" conaffinity="0" density="800"/>')
+                f'{flags} density="800"/>')
     return (f'<geom name="{name}" type="capsule" size="{radius}" fromto="{_fmt(p0)} {_fmt(p1)}" '
-            f'rgba="{rgba}" contype="0" conaffinity="0" density="800"/>')
+            f'rgba="{rgba}" {flags} density="800"/>')
 
 
 def _next_origin(i: int) -> np.ndarray:
@@ -90,14 +96,15 @@ def arm_xml(gains: ArmGains = ArmGains(), pad_solref: str = "0.01 1", pad_solimp
     white, dark = "0.92 0.92 0.92 1", "0.25 0.25 0.27 1"
     radii = (0.06, 0.06, 0.055, 0.055, 0.05, 0.045, 0.04)
     out = ['<body name="link0" pos="0 0 0">',
-           _link_geom("link0_g", (0, 0, 0), (0, 0, 0.14), 0.07, dark)]
+           _link_geom("link0_g", (0, 0, 0), (0, 0, 0.14), 0.07, dark, collide=False)]
     for i, (a, d, alpha) in enumerate(FR3_MDH):
         pos = (a, -math.sin(alpha) * d, math.cos(alpha) * d)
         lo, hi = JOINT_MIN[i], JOINT_MAX[i]
         out.append(f'<body name="link{i + 1}" pos="{_fmt(pos)}" quat="{_quat_rotx(alpha)}" gravcomp="1">')
         out.append(f'<joint name="{JOINT_NAMES[i]}" axis="0 0 1" range="{lo} {hi}" armature="{gains.armature}" '
                    f'damping="1" limited="true"/>')
-        out.append(_link_geom(f"link{i + 1}_g", (0, 0, 0), _next_origin(i), radii[i], white if i % 2 == 0 else dark))
+        out.append(_link_geom(f"link{i + 1}_g", (0, 0, 0), _next_origin(i), radii[i], white if i % 2 == 0 else dark,
+                              collide=i >= FIRST_COLLIDING_LINK - 1))
     out.append(hand_xml(pad_solref, pad_solimp))
     out.append("</body>" * (len(FR3_MDH) + 1))
     return "\n".join(out)

@@ -110,3 +110,31 @@ def test_ik_reaches_workspace_poses():
         assert np.linalg.norm(p_got - p) < 1e-3
         assert np.abs(R_got - R).max() < 1e-2
         assert np.all(q >= robot.JOINT_MIN) and np.all(q <= robot.JOINT_MAX)
+
+
+def _link_contacts(env) -> set[tuple[str, str]]:
+    names = set()
+    for c in env.data.contact[: env.data.ncon]:
+        a, b = (mujoco.mj_id2name(env.model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in (c.geom1, c.geom2))
+        if a.startswith("link") or b.startswith("link"):
+            names.add(tuple(sorted((a, b))))
+    return names
+
+
+def test_arm_links_collide_with_the_table_but_not_during_the_expert():
+    from tau.sim.env import EnvConfig, TacAuraEnv
+
+    from .sim_testing import run_expert
+
+    env = TacAuraEnv(EnvConfig(task="plug_insertion", cameras=()))
+    info, _ = run_expert(env, 3)
+    assert info["success"] and _link_contacts(env) == set()
+    env.reset(3)
+    folded = robot.READY_Q.copy()
+    folded[1], folded[3], folded[5] = 1.7, -1.5, 4.0  # shoulder forward, wrist turned up: the forearm meets the table
+    seen = set()
+    for _ in range(30):
+        env.step(np.append(folded, 0.08))
+        seen |= _link_contacts(env)
+    assert any("table" in pair for pair in seen), seen
+    assert not any(a.startswith("link") and b.startswith("link") for a, b in seen), seen  # links never touch links
