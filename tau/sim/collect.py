@@ -30,6 +30,11 @@ from tau.sim.tactile import PADS, TactileConfig
 from tau.sim.tasks import TASK_NAMES, VARIANTS, task_class
 
 
+# Bump when the simulator's scenes, physics or sensors change what a collection writes, so that
+# cached data sets (`ensure_dataset`, the embedded default) are re-collected. 2: arm links collide.
+SIM_VERSION = 2
+
+
 @dataclass(frozen=True)
 class CollectConfig:
     """Args:
@@ -147,7 +152,7 @@ def collect(cfg: CollectConfig) -> Path:
                             tactile_shape=(3, tact.height, tact.width))
     writer = DatasetWriter.create(cfg.out, fps=int(env_cfgs[0].control_hz), features=features,
                                   robot_type="franka_fr3", overwrite=cfg.overwrite)
-    log = {"config": asdict(cfg), "episodes": [], "failed_seeds": {}}
+    log = {"config": asdict(cfg), "sim_version": SIM_VERSION, "episodes": [], "failed_seeds": {}}
     try:
         for task, env_cfg in zip(cfg.tasks, env_cfgs):
             kept, failed = 0, []
@@ -279,8 +284,8 @@ def ensure_dataset(root, tasks=TASK_NAMES, episodes_per_task: int = 10, seed: in
                    image_size: int = 64) -> Path:
     """The embedded default data set: collected once, reused while its parameters match.
 
-    The parameters are stored in meta/tau_sim.json; a mismatch (or a half-written set, which has
-    no meta/info.json) re-collects with overwrite."""
+    The parameters and `SIM_VERSION` are stored in meta/tau_sim.json; a mismatch (or a half-written
+    set, which has no meta/info.json) re-collects with overwrite."""
     root = Path(root)
     tasks = tuple(tasks) if not isinstance(tasks, str) else (TASK_NAMES if tasks == "all" else tuple(tasks.split(",")))
     cfg = CollectConfig(task=",".join(tasks), episodes=episodes_per_task, out=str(root), seed=seed,
@@ -288,8 +293,9 @@ def ensure_dataset(root, tasks=TASK_NAMES, episodes_per_task: int = 10, seed: in
     marker = root / "meta" / "tau_sim.json"
     if (root / "meta" / "info.json").exists() and marker.exists():
         try:
-            stored = json.loads(marker.read_text())["config"]
-            if {**stored, "workers": 1} == {**asdict(cfg), "workers": 1}:
+            log = json.loads(marker.read_text())
+            same_config = {**log["config"], "workers": 1} == {**asdict(cfg), "workers": 1}
+            if same_config and log.get("sim_version") == SIM_VERSION:
                 return root
         except (ValueError, KeyError):
             pass

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tau.sim.cli import parse_kv
-from tau.sim.collect import CollectConfig, collect, ensure_dataset
+from tau.sim.collect import SIM_VERSION, CollectConfig, collect, ensure_dataset
 from tau.sim.evaluate import EvalConfig, evaluate, print_table, write_results
 
 
@@ -52,6 +52,12 @@ def test_ensure_dataset_is_cached(tmp_path):
     stamp = (a / "meta" / "info.json").stat().st_mtime_ns
     b = ensure_dataset(root, tasks=("stamp_press",), episodes_per_task=1, seed=0, image_size=32)
     assert a == b and (b / "meta" / "info.json").stat().st_mtime_ns == stamp
+    # a set collected by another simulator version is re-collected
+    marker = root / "meta" / "tau_sim.json"
+    marker.write_text(marker.read_text().replace(f'"sim_version": {SIM_VERSION}', '"sim_version": 0'))
+    ensure_dataset(root, tasks=("stamp_press",), episodes_per_task=1, seed=0, image_size=32)
+    assert (root / "meta" / "info.json").stat().st_mtime_ns != stamp
+    assert json.loads(marker.read_text())["sim_version"] == SIM_VERSION
 
 
 def test_eval_replay_zero_and_table(tmp_path, capsys):
