@@ -1,5 +1,5 @@
-# TacAura-Sim: the four tasks collected by the scripted experts in MuJoCo (pip install -e .[sim]),
-# made on first use and cached (re-collected when its parameters change).
+# The embedded default: TacAura-Sim, the four tasks collected by the scripted experts in MuJoCo, made
+# on first use and cached (re-collected when its parameters or the simulator's SIM_VERSION change).
 _target_: datamodules.TacAuraDataModule
 _convert_: all
 root: ${paths.cache_dir}/sim-v1

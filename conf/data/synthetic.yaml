@@ -1,5 +1,5 @@
-# The embedded default: a procedurally generated TacAura-like data set, made on first use and cached
-# (regenerated when its parameters change).
+# `data=synthetic`: a procedurally generated TacAura-like data set in numpy (no simulator), made on
+# first use and cached (regenerated when its parameters change).
 _target_: datamodules.TacAuraDataModule
 _convert_: all
 root: ${paths.cache_dir}/synthetic-v1
