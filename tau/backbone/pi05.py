@@ -108,17 +108,16 @@ class Pi05Model(nn.Module):
     def observation(self, images: list[torch.Tensor], image_masks: list[torch.Tensor], tasks: list[str],
                     state: torch.Tensor) -> dict:
         """`obs` from camera images (B, 3, R, R), their masks (B,), task texts and normalized state (B, S)."""
-        tokens, token_masks = self.tokenizer.encode_prompts(list(tasks), state)
-        device = state.device
-        return {"images": list(images), "image_masks": list(image_masks), "tokens": tokens.to(device),
-                "token_masks": token_masks.to(device), "state": state}
+        tokens, token_masks = self.tokenizer.encode_prompts(list(tasks), state)  # on state.device
+        return {"images": list(images), "image_masks": list(image_masks), "tokens": tokens,
+                "token_masks": token_masks, "state": state}
 
     def parameter_counts(self) -> dict[str, int]:
         pg = self.paligemma_with_expert.paligemma.model
         parts = {"vision_tower": pg.vision_tower, "multi_modal_projector": pg.multi_modal_projector,
                  "language_model": pg.language_model, "gemma_expert": self.paligemma_with_expert.gemma_expert,
                  "action_time_heads": [self.action_in_proj, self.action_out_proj, self.time_mlp_in, self.time_mlp_out]}
-        if hasattr(self, "state_proj"):
+        if self.config.state_encoding == "continuous":
             parts["state_proj"] = self.state_proj
         counts = {name: _count(mods) for name, mods in parts.items()}
         counts["total"] = sum(p.numel() for p in self.parameters())

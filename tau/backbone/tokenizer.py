@@ -103,7 +103,7 @@ class PromptTokenizer:
     def encode_prompts(self, tasks: list[str], state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if state.ndim != 2 or state.shape[0] != len(tasks):
             raise ValueError(f"state must be (B, S) with B = len(tasks) = {len(tasks)}, got {tuple(state.shape)}")
-        bins = discretize_state(self._padded(state)) if self.state_in_prompt else [None] * len(tasks)  # (B, S)
+        bins = discretize_state(self._padded(state)) if self.state_in_prompt else [None] * len(tasks)  # (B, S) or B x None
         rows = [self._encode_one(task, row) for task, row in zip(tasks, bins)]
         tokens = torch.tensor([ids for ids, _ in rows], dtype=torch.long, device=state.device)
         masks = torch.tensor([mask for _, mask in rows], dtype=torch.bool, device=state.device)

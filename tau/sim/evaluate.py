@@ -31,7 +31,6 @@ import numpy as np
 from tau.sim.tasks import TASK_NAMES, VARIANTS, task_class
 
 POLICIES = ("auto", "ckpt", "expert", "replay", "zero")
-DEFAULT_IMAGE_SIZE = 128  # rendering for policies without a training resolution (expert, replay, zero)
 DISPLAY = {"plug_insertion": "Plug Insertion", "usb_insertion": "USB Insertion", "stamp_press": "Stamp Press",
            "whiteboard_erasing": "Whiteboard Erasing"}
 
@@ -209,6 +208,13 @@ def run_trial(env, policy, seed: int, replan_steps: int, record_video: bool = Fa
             "latent": info.get("latent", {})}, frames
 
 
+def render_size(cfg: EvalConfig, policy) -> int:
+    """cfg.image_size, else the checkpoint's training resolution, else the env's default (privileged policies)."""
+    from tau.sim.env import EnvConfig
+
+    return cfg.image_size or getattr(policy, "image_size", None) or EnvConfig.image_size
+
+
 def _worker(job: dict) -> list[dict]:
     os.environ.setdefault("MUJOCO_GL", "egl")
     try:
@@ -223,9 +229,8 @@ def _worker(job: dict) -> list[dict]:
     cfg = EvalConfig(**job["cfg"])
     policy = build_policy(cfg)
     cameras = tuple(getattr(policy, "cameras", ())) or EnvConfig().cameras  # render only what the policy reads
-    image_size = cfg.image_size or getattr(policy, "image_size", None) or DEFAULT_IMAGE_SIZE
     env = TacAuraEnv(EnvConfig(task=job["task"], variant=cfg.variant, variant_index=job["variant_index"],
-                               image_size=image_size, cameras=cameras, max_steps=cfg.max_steps or None))
+                               image_size=render_size(cfg, policy), cameras=cameras, max_steps=cfg.max_steps or None))
     out = []
     for trial in job["trials"]:
         seed = cfg.seed + trial

@@ -113,3 +113,14 @@ def test_collect_workers_do_not_change_the_data(tmp_path):
         return np.stack(pd.concat(pd.read_parquet(f) for f in sorted(out.glob("data/**/*.parquet")))["action"])
 
     np.testing.assert_array_equal(actions(tmp_path / "a", 1), actions(tmp_path / "b", 2))
+
+
+def test_eval_renders_at_the_checkpoints_resolution_unless_told():
+    from types import SimpleNamespace
+
+    from tau.sim.evaluate import render_size
+
+    trained_at_64 = SimpleNamespace(image_size=64)
+    assert render_size(EvalConfig(policy="expert"), trained_at_64) == 64
+    assert render_size(EvalConfig(policy="expert", image_size=96), trained_at_64) == 96
+    assert render_size(EvalConfig(policy="expert"), SimpleNamespace()) == 128  # privileged policies: the env default

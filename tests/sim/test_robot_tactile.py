@@ -124,11 +124,17 @@ def _link_contacts(env) -> set[tuple[str, str]]:
 def test_arm_links_collide_with_the_table_but_not_during_the_expert():
     from tau.sim.env import EnvConfig, TacAuraEnv
 
-    from .sim_testing import run_expert
+    from tau.sim.experts import ExpertConfig, make_expert
 
     env = TacAuraEnv(EnvConfig(task="plug_insertion", cameras=()))
-    info, _ = run_expert(env, 3)
-    assert info["success"] and _link_contacts(env) == set()
+    env.reset(3)
+    expert, touched, info = make_expert(env, ExpertConfig(), 3), set(), {}
+    for _ in range(env.max_steps):
+        _, info = env.step(expert.act())
+        touched |= _link_contacts(env)
+        if info["success"] or expert.done:
+            break
+    assert info["success"] and touched == set(), touched
     env.reset(3)
     folded = robot.READY_Q.copy()
     folded[1], folded[3], folded[5] = 1.7, -1.5, 4.0  # shoulder forward, wrist turned up: the forearm meets the table
