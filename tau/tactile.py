@@ -48,8 +48,8 @@ class TouchEncoder(nn.Module):
     def __init__(self, vision_tower: nn.Module) -> None:
         super().__init__()
         # deepcopy: same initial weights, independent parameters from here on (paper: "initialized
-        # from the π0.5 vision encoder").
-        self.tower = copy.deepcopy(vision_tower)
+        # from the π0.5 vision encoder"); trained even when the backbone's tower is frozen.
+        self.tower = copy.deepcopy(vision_tower).requires_grad_(True)
 
     def forward(self, tactile: torch.Tensor) -> torch.Tensor:
         """tactile (B', 3, R, R) -> patch features (B', N, W_vis)."""

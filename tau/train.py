@@ -192,6 +192,19 @@ def build_module(cfg: DictConfig, checked: dict, dm):
     )
 
 
+def training_memory_estimate(model, batch_size: int):
+    """Parameters, gradients, AdamW state and backbone activations (tau/backbone/memory.py); None without a backbone."""
+    from tau.backbone import Pi05Model
+    from tau.backbone.memory import estimate_for_model
+
+    backbone = getattr(model, "backbone", None)
+    if not isinstance(backbone, Pi05Model):
+        return None
+    tactile = getattr(model, "tactile", None)
+    extra = 0 if tactile is None else 2 * tactile.tokens_per_sensor(backbone.config.num_image_tokens)
+    return estimate_for_model(model, batch_size=batch_size, num_images=len(model.cameras), extra_prefix_tokens=extra)
+
+
 def train(cfg: DictConfig) -> tuple[dict, dict]:
     register_resolvers()
     missing = sorted(OmegaConf.missing_keys(cfg))
@@ -214,6 +227,9 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
             lg.log_hyperparams({"config": resolved})
         dm = build_datamodule(cfg)
         module = build_module(cfg, checked, dm)
+        estimate = training_memory_estimate(module.model, int(cfg.data.batch_size))
+        if estimate is not None:
+            log.info(estimate.format())
         if ckpt is not None:
             check_state_fits(
                 module, ckpt, ckpt_path, spec_differences(ckpt["hyper_parameters"]["model"], checked["model"])

@@ -30,9 +30,8 @@ def test_tacaura_without_root_names_data_root(tmp_path):
     """`data=tacaura` inherited `root: ???` under the synthetic defaults, and the merge kept synthetic's root."""
     import hydra
 
-    from tests.framework.conftest import compose_train
-
     from tau.train import train
+    from tests.framework.conftest import compose_train
 
     cfg = compose_train(["data=tacaura"], tmp_path)
     assert cfg.data.generator is None
