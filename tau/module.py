@@ -70,8 +70,10 @@ class TauModule(L.LightningModule):
         seed: int = 0,
         val_num_steps: int | None = None,
         dataset: Mapping[str, Any] | None = None,
+        processor: Mapping[str, Any] | None = None,
     ) -> None:
-        """dataset: what the inference checkpoint records about the training data (e.g. TacAura-Sim's env)."""
+        """dataset: what the inference checkpoint records about the training data (e.g. TacAura-Sim's env);
+        processor: the training data's `tau.processor.Processor.to_dict()`, what the policy runs."""
         super().__init__()
         self.save_hyperparameters(logger=False)
         self.model = build_model(model)

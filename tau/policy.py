@@ -6,11 +6,13 @@ its config names without the training-only parts (τ: no predictive branch) and 
 nothing is unpickled. A Lightning `.ckpt` is read weights-only too; `trust_pickle=True` is the
 explicit opt-in for a full pickle of a trusted origin.
 
-The processor here is the DataModule's, run on one observation: images resized with padding to
-the model resolution and scaled to [-1, 1]; tactile maps (for models that read them) divided by
-the training-set per-channel scales (normal and shear separately) and resized; state
-quantile-normalized with the statistics saved in the checkpoint; the sampled chunk un-normalized.
-Non-finite inputs are named errors, at the raw observation and again at the model's boundary.
+The processor is the DataModule's (`tau.processor.Processor`, the checkpoint's config.json
+"processor"), run on one observation: images resized with padding to the model resolution and
+scaled to [-1, 1]; tactile maps (for models that read them) scaled with the training-set scales
+and resized; state normalized with the training statistics; the sampled chunk un-normalized (and,
+for delta actions, the state added back). Checkpoints from before the processor rebuild it from
+their statistics. Non-finite inputs are named errors, at the raw observation and again at the
+model's boundary.
 """
 
 from __future__ import annotations
@@ -21,9 +23,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from datamodules.datamodule import ACTION_KEY, STATE_KEY
-from datamodules.stats import Normalizer, normalize_tactile
-from datamodules.transforms import resize_with_pad, to_signed, uint8_to_float
 from tau.models.base import BaseModel, NonFiniteError, check_batch
 from tau.models.checkpoint import (
     CONFIG,
@@ -31,8 +30,9 @@ from tau.models.checkpoint import (
     model_from_lightning_checkpoint,
     read_lightning_checkpoint,
 )
+from tau.processor import Processor
+from tau.sensors import SENSORS
 
-SENSORS = ("left", "right")
 OBSERVATION_KEYS = ("images", "image_masks", "state", "task", "tactile")
 
 
@@ -46,6 +46,16 @@ def _finite(name: str, values: np.ndarray) -> np.ndarray:
     return values
 
 
+def policy_processor(processor: Mapping | None, stats: Mapping, model: BaseModel) -> Processor:
+    """The checkpoint's processor; from its statistics for checkpoints written before it existed."""
+    if processor:
+        return Processor.from_dict(processor)
+    if not stats or not stats.get("norm_stats"):
+        raise ValueError("the checkpoint carries no normalization statistics; it cannot run on raw observations")
+    scale = stats.get("tactile_scale") or [1.0, 1.0, 1.0]  # only read by models with touch
+    return Processor(model.image_size, model.image_size, list(scale), dict(stats["norm_stats"]))
+
+
 class TauPolicy:
     def __init__(
         self,
@@ -54,15 +64,16 @@ class TauPolicy:
         device: str | torch.device = "cpu",
         num_steps: int | None = None,
         config: Mapping | None = None,
+        processor: Mapping | None = None,
     ) -> None:
-        if not stats or not stats.get("norm_stats"):
-            raise ValueError("the checkpoint carries no normalization statistics; it cannot run on raw observations")
+        """processor: `Processor.to_dict()`; default: the config's "processor", else built from `stats`."""
         self.device = torch.device(device)
+        self.config = dict(config or {})  # the checkpoint's config.json (model spec, processor, stats, provenance)
+        self.processor = policy_processor(processor or self.config.get("processor"), stats, model)
         self.model = model.to(self.device).eval()
-        self.config = dict(config or {})  # the checkpoint's config.json (model spec, stats, provenance)
         self.num_steps = num_steps
-        self.normalizer = Normalizer.from_dict(stats["norm_stats"])
-        self.tactile_scale = stats.get("tactile_scale")
+        self.normalizer = self.processor.normalizer
+        self.tactile_scale = self.processor.tactile_scale
         self.image_size, self.action_horizon = model.image_size, model.action_horizon
         self.cameras = list(model.cameras)
         self.input_keys = tuple(k for k in OBSERVATION_KEYS if k in model.batch_keys)
@@ -73,37 +84,37 @@ class TauPolicy:
     def reset(self) -> None:
         """Between episodes. The policy is stateless (no observation history); kept for the interface."""
 
-    def _image(self, frame: np.ndarray, cam: str) -> torch.Tensor:
-        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[-1] != 3:
-            raise ValueError(f"images[{cam!r}] must be uint8 (H, W, 3); got {frame.dtype} {frame.shape}")
-        img = uint8_to_float(torch.from_numpy(np.ascontiguousarray(frame)))  # (3, H, W)
-        return to_signed(resize_with_pad(img, self.image_size))[None].to(self.device)
-
     def _tactile(self, tactile: dict) -> torch.Tensor:
         missing = [s for s in SENSORS if s not in tactile]
         if missing:
             raise KeyError(f"obs['tactile'] lacks sensor(s) {missing}; expected {SENSORS}")
-        maps = [_finite(f"obs['tactile'][{s!r}]", np.asarray(tactile[s], dtype=np.float32)) for s in SENSORS]
-        maps = np.stack(maps)  # (2, 3, h, w)
-        if maps.ndim != 4 or maps.shape[1] != 3:
-            raise ValueError(f"tactile maps must be (3, H, W) = [normal, shear_x, shear_y]; got {maps.shape[1:]}")
-        norm = normalize_tactile(torch.from_numpy(maps), self.tactile_scale)
-        return resize_with_pad(norm, self.image_size)[None].to(self.device)  # (1, 2, 3, R, R)
+        maps = np.stack([_finite(f"obs['tactile'][{s!r}]", np.asarray(tactile[s], dtype=np.float32)) for s in SENSORS])
+        return self.processor.tactile(maps)[None].to(self.device)  # (1, S, C, Rt, Rt)
 
     def batch(self, obs: dict) -> dict:
+        """A raw observation -> the model's batch of one, through the processor."""
         missing = [c for c in self.cameras if c not in obs["images"]]
         if missing:
             raise KeyError(f"obs['images'] lacks camera(s) {missing}; the policy was trained on {self.cameras}")
-        state = torch.as_tensor(_finite("obs['state']", np.asarray(obs["state"], dtype=np.float32)))
+        p = self.processor
+        state = _finite("obs['state']", np.asarray(obs["state"], dtype=np.float32))
+        for cam in self.cameras:
+            frame = obs["images"][cam]
+            if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[-1] != 3:
+                raise ValueError(f"images[{cam!r}] must be uint8 (H, W, 3); got {frame.dtype} {frame.shape}")
         batch = {
-            "images": {c: self._image(obs["images"][c], c) for c in self.cameras},
+            "images": {c: p.image(obs["images"][c])[None].to(self.device) for c in self.cameras},
             "image_masks": {c: torch.ones(1, dtype=torch.bool, device=self.device) for c in self.cameras},
-            "state": self.normalizer.normalize(STATE_KEY, state)[None].to(self.device),
-            "task": [str(obs["task"])],
+            "state": p.state(state)[None].to(self.device),
+            "task": [p.task(str(obs["task"]))],
         }
         if self.uses_tactile:
             batch["tactile"] = self._tactile(obs["tactile"])
         return batch
+
+    def raw_actions(self, normalized: torch.Tensor, state) -> np.ndarray:
+        """The model's normalized chunk (H, A) + the raw state it saw -> raw absolute actions (H, A)."""
+        return self.processor.unnormalize_actions(normalized.float().cpu(), np.asarray(state, np.float32)).numpy()
 
     @torch.no_grad()
     def predict_action(self, obs: dict, noise: torch.Tensor | None = None) -> np.ndarray:
@@ -111,7 +122,7 @@ class TauPolicy:
         batch = self.batch(obs)
         check_batch(batch, self.input_keys)  # the model's boundary: what it reads is finite
         normalized = self.model.predict_action(batch, noise=noise, num_steps=self.num_steps)  # (1, H, A)
-        return self.normalizer.unnormalize(ACTION_KEY, normalized[0].float().cpu()).numpy()
+        return self.raw_actions(normalized[0], obs["state"])
 
 
 def inference_directory(path: Path) -> Path:
@@ -142,7 +153,8 @@ def load_policy(
         raise FileNotFoundError(f"checkpoint {path} does not exist")
     ckpt = read_lightning_checkpoint(path, trust_pickle=trust_pickle)
     model, stats = model_from_lightning_checkpoint(ckpt, path)
-    return TauPolicy(model, stats or {}, device=device, num_steps=num_steps)
+    processor = (ckpt.get("hyper_parameters") or {}).get("processor")
+    return TauPolicy(model, stats or {}, device=device, num_steps=num_steps, processor=processor)
 
 
 def check_checkpoint(ckpt_path: str | Path, trust_pickle: bool = False) -> Path:

@@ -188,6 +188,7 @@ def build_module(cfg: DictConfig, checked: dict, dm):
         seed=int(cfg.seed),
         val_num_steps=cfg.get("val_num_steps"),
         dataset=dataset_record(dm),
+        processor=dm.processor.to_dict(),
     )
 
 

@@ -172,7 +172,7 @@ class InferencePolicy:
             if normalized.is_cuda:
                 torch.cuda.synchronize(normalized.device)
             t3 = time.perf_counter()
-            actions = self.policy.normalizer.unnormalize(ACTION_KEY, normalized[0].float().cpu()).numpy()  # (H, a)
+            actions = self.policy.raw_actions(normalized[0], clean["state"])  # (H, a) raw (delta actions: + state)
         t4 = time.perf_counter()
         ms = 1000.0
         return {
