@@ -97,6 +97,7 @@ class TacAuraEnv:
         self.substep_hook: Callable[[TacAuraEnv], None] | None = None  # raw recorder, called every substep
         self.rng = np.random.default_rng(0)
         self.last_cmd = np.r_[robot.READY_Q, robot.GRIPPER_MAX_WIDTH]
+        self.physics_steps = 0
 
     @property
     def instruction(self) -> str:
@@ -132,6 +133,7 @@ class TacAuraEnv:
         self.tactile.reset(self.rng)
         self.tactile.update(m, d)
         self.t_step = 0
+        self.physics_steps = 0  # since reset: the tactile clock of `advance`
         self.stages = [False, False, False]
         return self._observe()
 
@@ -140,21 +142,7 @@ class TacAuraEnv:
         if not np.all(np.isfinite(a)):
             raise ValueError(f"TacAuraEnv.step: non-finite action {a}")
         a = np.r_[np.clip(a[:7], robot.JOINT_MIN, robot.JOINT_MAX), np.clip(a[7], 0.0, robot.GRIPPER_MAX_WIDTH)]
-        m, d = self.model, self.data
-        prev = self.last_cmd
-        dt_tactile = self.tactile_every * scene.PHYSICS_DT
-        for k in range(self.substeps):
-            frac = (k + 1) / self.substeps
-            d.ctrl[:7] = prev[:7] + frac * (a[:7] - prev[:7])
-            d.ctrl[7] = a[7]
-            mujoco.mj_step(m, d)
-            if (k + 1) % self.tactile_every == 0:
-                self.tactile.update(m, d)
-                self.task.advance(d, dt_tactile, self.rng)
-                self._update_stages()
-            if self.substep_hook is not None:
-                self.substep_hook(self)
-        self.last_cmd = a
+        self.advance(a, self.substeps)
         self.t_step += 1
         obs = self._observe()
         success = self.stages[2]
@@ -167,6 +155,33 @@ class TacAuraEnv:
             "truncated": self.t_step >= self.max_steps,
         }
         return obs, info
+
+    def advance(self, target: np.ndarray, n_substeps: int, on_tactile: Callable[[], None] | None = None) -> None:
+        """Drive the arm from the last command to `target` (8,) over `n_substeps` physics steps.
+
+        The joint targets are interpolated linearly, the gripper is set at once. The tactile sensor,
+        the task's own dynamics and the stages advance every `tactile_every` physics steps counted
+        since reset, so any command rate (also one above the tactile rate, where a command spans
+        fewer substeps than a tactile period) keeps the sensor at its rate. `on_tactile` is called
+        after each tactile update (teleoperation's recorder); `substep_hook` after every substep.
+        """
+        m, d = self.model, self.data
+        prev = self.last_cmd
+        dt_tactile = self.tactile_every * scene.PHYSICS_DT
+        for k in range(n_substeps):
+            d.ctrl[:7] = prev[:7] + (k + 1) / n_substeps * (target[:7] - prev[:7])
+            d.ctrl[7] = target[7]
+            mujoco.mj_step(m, d)
+            self.physics_steps += 1
+            if self.physics_steps % self.tactile_every == 0:
+                self.tactile.update(m, d)
+                self.task.advance(d, dt_tactile, self.rng)
+                self._update_stages()
+                if on_tactile is not None:
+                    on_tactile()
+            if self.substep_hook is not None:
+                self.substep_hook(self)
+        self.last_cmd = np.array(target, dtype=float)
 
     def _update_stages(self) -> None:
         cond = self.task.stage_conditions(self.data)

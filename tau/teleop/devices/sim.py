@@ -56,7 +56,6 @@ class SimFollower(Follower):
         self.control_period = 1.0 / control_hz
         self.cameras, self.camera_fps, self.image_size = tuple(cameras), camera_fps, image_size
         self.lock = threading.Lock()
-        self.physics_steps = 0
         self.tactile_sources = {p: QueueSource(f"tactile/{p}", "tactile", tactile.rate_hz) for p in PADS}
         self.seed = 0
         self.reset_scene(0)
@@ -69,7 +68,6 @@ class SimFollower(Follower):
         """A new episode's scene (objects placed by ``seed``, arm near the ready pose)."""
         with self.lock:
             self.env.reset(seed)
-            self.physics_steps = 0
             self.seed = seed
 
     def joint_state(self) -> tuple[float, np.ndarray]:
@@ -77,23 +75,11 @@ class SimFollower(Follower):
             return now(), self.env.state()
 
     def command(self, q: np.ndarray, periods: int = 1) -> None:
-        env, m, d = self.env, self.env.model, self.env.data
         q = np.asarray(q, dtype=np.float64)
         n = self.substeps * min(max(1, periods), MAX_CATCH_UP_PERIODS)
         frames = []
         with self.lock:
-            prev = env.last_cmd
-            for k in range(n):
-                d.ctrl[:7] = prev[:7] + (k + 1) / n * (q[:7] - prev[:7])
-                d.ctrl[7] = q[7]
-                mujoco.mj_step(m, d)
-                self.physics_steps += 1
-                if self.physics_steps % env.tactile_every == 0:
-                    env.tactile.update(m, d)
-                    env.task.tick(d, env.tactile_every * scene.PHYSICS_DT, env.rng)
-                    env._update_stages()
-                    frames.append((now(), env.tactile.read()))
-            env.last_cmd = q.copy()
+            self.env.advance(q, n, on_tactile=lambda: frames.append((now(), self.env.tactile.read())))
         for t, maps in frames:
             for pad in PADS:
                 self.tactile_sources[pad].push(maps[pad], t)
