@@ -77,3 +77,15 @@ def write_tiny_dataset(
             writer.add_frame(frame, task=TINY_TASKS[ep % len(TINY_TASKS)])
         writer.save_episode()
     return writer.finalize()
+
+
+def one_episode_writer(root: str | Path, **create_kwargs) -> DatasetWriter:
+    """A writer holding one saved 3-frame episode of zeros (one 16x16 camera, 4x4 tactile), not finalized."""
+    features = tau_features({"front": (16, 16)}, tactile_shape=(3, 4, 4))
+    w = DatasetWriter.create(root, fps=10, features=features, **create_kwargs)
+    frame = {key: np.zeros(f["shape"], f["dtype"]) for key, f in features.items() if f["dtype"] != "video"}
+    frame.update({"observation.images.front": np.zeros((16, 16, 3), np.uint8), "stage": 0})
+    for _ in range(3):
+        w.add_frame(dict(frame), task="t")
+    w.save_episode()
+    return w

@@ -13,7 +13,15 @@ import pytest
 
 from datamodules.errors import DatasetExistsError, DatasetNotFoundError
 from datamodules.format import DatasetWriter, LeRobotDataset, WriterConfig, tau_features
-from datamodules.testing import TINY_TASKS, tiny_action, tiny_image, tiny_state, tiny_tactile, write_tiny_dataset
+from datamodules.testing import (
+    TINY_TASKS,
+    one_episode_writer,
+    tiny_action,
+    tiny_image,
+    tiny_state,
+    tiny_tactile,
+    write_tiny_dataset,
+)
 
 LENGTHS = (12, 9, 15, 10)
 SHAPE = (3, 8, 10)
@@ -119,27 +127,9 @@ def test_file_rotation_across_chunks(tmp_path):
     assert ds.video_frames(2, "observation.images.front", [5]).shape == (1, 32, 32, 3)
 
 
-def _writer_with_one_episode(root):
-    w = DatasetWriter.create(root, fps=10, features=tau_features({"front": (16, 16)}, tactile_shape=(3, 4, 4)))
-    for _t in range(3):
-        w.add_frame(
-            {
-                "observation.images.front": np.zeros((16, 16, 3), np.uint8),
-                "observation.tactile.left": np.zeros((3, 4, 4), np.float16),
-                "observation.tactile.right": np.zeros((3, 4, 4), np.float16),
-                "observation.state": np.zeros(8, np.float32),
-                "action": np.zeros(8, np.float32),
-                "stage": 0,
-            },
-            task="t",
-        )
-    w.save_episode()
-    return w
-
-
 def test_interrupted_write_never_reads_as_valid(tmp_path):
     root = tmp_path / "ds"
-    w = _writer_with_one_episode(root)  # "killed" here: finalize never runs
+    w = one_episode_writer(root)  # "killed" here: finalize never runs
     assert not root.exists()
     with pytest.raises(DatasetNotFoundError, match="info.json"):
         LeRobotDataset(w.tmp)
@@ -156,7 +146,7 @@ def test_root_without_info_json_is_invalid(tiny_copy):
 def test_refuses_to_overwrite_unless_asked(tiny_copy):
     with pytest.raises(DatasetExistsError, match=str(tiny_copy.name)):
         DatasetWriter.create(tiny_copy, fps=10, features=tau_features({"front": (16, 16)}))
-    w = _writer_with_one_episode(tiny_copy.parent / "other")
+    w = one_episode_writer(tiny_copy.parent / "other")
     w.root = tiny_copy
     w.overwrite = True
     w.finalize()
@@ -165,7 +155,7 @@ def test_refuses_to_overwrite_unless_asked(tiny_copy):
 
 def test_exception_inside_with_block_aborts(tmp_path):
     root = tmp_path / "ds"
-    with pytest.raises(RuntimeError), _writer_with_one_episode(root) as w:
+    with pytest.raises(RuntimeError), one_episode_writer(root) as w:
         raise RuntimeError("operator pressed stop")
     assert not root.exists() and not w.tmp.exists()
 

@@ -5,13 +5,12 @@ from __future__ import annotations
 import json
 import shutil
 
-import numpy as np
 import pytest
 
 from datamodules import synthetic as S
 from datamodules.errors import DatasetExistsError
-from datamodules.format import DatasetWriter, LeRobotDataset, tau_features, why_not_replaceable
-from datamodules.testing import write_tiny_dataset
+from datamodules.format import DatasetWriter, LeRobotDataset, why_not_replaceable
+from datamodules.testing import one_episode_writer, write_tiny_dataset
 
 
 def _folder_of_unrelated_files(path):
@@ -33,24 +32,6 @@ def _lerobot_written_copy(tiny_root, dst):
     return dst
 
 
-def _one_episode_writer(root, **kw):
-    w = DatasetWriter.create(root, fps=10, features=tau_features({"front": (16, 16)}, tactile_shape=(3, 4, 4)), **kw)
-    for _ in range(3):
-        w.add_frame(
-            {
-                "observation.images.front": np.zeros((16, 16, 3), np.uint8),
-                "observation.tactile.left": np.zeros((3, 4, 4), np.float16),
-                "observation.tactile.right": np.zeros((3, 4, 4), np.float16),
-                "observation.state": np.zeros(8, np.float32),
-                "action": np.zeros(8, np.float32),
-                "stage": 0,
-            },
-            task="t",
-        )
-    w.save_episode()
-    return w
-
-
 # ----------------------------------------------------------------------------- the writer's rule
 def test_writer_overwrite_refuses_what_it_did_not_write(tmp_path, tiny_root):
     unrelated = _folder_of_unrelated_files(tmp_path / "unrelated")
@@ -58,7 +39,7 @@ def test_writer_overwrite_refuses_what_it_did_not_write(tmp_path, tiny_root):
     for path, what in ((unrelated, "thesis.tex"), (foreign, "no meta/tau_dataset.json")):
         before = _snapshot(path)
         with pytest.raises(DatasetExistsError, match=what):
-            _one_episode_writer(path, overwrite=True)
+            one_episode_writer(path, overwrite=True)
         assert _snapshot(path) == before
     assert not list(tmp_path.glob(".*tmp-*"))  # refused before any temp dir was made
 
@@ -66,11 +47,11 @@ def test_writer_overwrite_refuses_what_it_did_not_write(tmp_path, tiny_root):
 def test_writer_overwrite_replaces_its_own_data_set_and_an_empty_directory(tmp_path, tiny_root):
     own = tmp_path / "own"
     shutil.copytree(tiny_root, own)
-    _one_episode_writer(own, overwrite=True).finalize()
+    one_episode_writer(own, overwrite=True).finalize()
     assert LeRobotDataset(own).num_frames == 3
     empty = tmp_path / "empty"
     empty.mkdir()
-    _one_episode_writer(empty).finalize()  # an empty directory loses nothing, even without overwrite
+    one_episode_writer(empty).finalize()  # an empty directory loses nothing, even without overwrite
     assert LeRobotDataset(empty).num_frames == 3
     assert json.loads((empty / "meta" / "tau_dataset.json").read_text())["written_by"].endswith("DatasetWriter")
 
@@ -80,7 +61,7 @@ def test_writer_refuses_files_added_to_its_data_set(tmp_path, tiny_root):
     shutil.copytree(tiny_root, own)
     (own / "notes.txt").write_text("mine")
     with pytest.raises(DatasetExistsError, match="notes.txt"):
-        _one_episode_writer(own, overwrite=True)
+        one_episode_writer(own, overwrite=True)
     (own / "notes.txt").unlink()
     (own / "meta" / "annotations.csv").write_text("mine")
     assert "annotations.csv" in why_not_replaceable(own)
@@ -90,7 +71,7 @@ def test_swap_checks_the_root_again(tmp_path, tiny_root):
     """Files that appear in the root while a write runs are not deleted by the swap."""
     own = tmp_path / "own"
     shutil.copytree(tiny_root, own)
-    writer = _one_episode_writer(own, overwrite=True)
+    writer = one_episode_writer(own, overwrite=True)
     (own / "appeared.txt").write_text("written meanwhile")
     with pytest.raises(DatasetExistsError, match="appeared.txt"):
         writer.finalize()
