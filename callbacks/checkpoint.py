@@ -71,7 +71,7 @@ class TauCheckpoint(ModelCheckpoint):
             module.model,
             state_dict=state,
             stats=module.hparams.get("stats"),
-            processor=None,  # the shared processor's Processor.to_dict() goes here (config.json "processor")
+            processor=module.hparams.get("processor"),  # the training data's Processor.to_dict()
             dataset=module.hparams.get("dataset"),
             provenance={
                 **(self._provenance or provenance()),

@@ -58,8 +58,6 @@ def data_stats(dm) -> dict[str, Any]:
         "cbar_per_offset": [None if v is None else float(v) for v in dm.tau_stats["cbar_per_offset"]],
         # per-dim range of state and action (ForceFlow†'s min-max normalization)
         "minmax": {k: {q: [float(v) for v in dm.stats[k][q]] for q in ("min", "max")} for k in (STATE_KEY, ACTION_KEY)},
-        # data.action_mode=delta: the action dims relative to the state at t (the policy adds the state back)
-        "delta_dims": dm.delta_dims() if hasattr(dm, "delta_dims") else None,
     }
 
 
@@ -72,8 +70,10 @@ class TauModule(L.LightningModule):
         seed: int = 0,
         val_num_steps: int | None = None,
         dataset: Mapping[str, Any] | None = None,
+        processor: Mapping[str, Any] | None = None,
     ) -> None:
-        """dataset: what the inference checkpoint records about the training data (e.g. TacAura-Sim's env)."""
+        """dataset: what the inference checkpoint records about the training data (e.g. TacAura-Sim's env);
+        processor: the training data's `tau.processor.Processor.to_dict()`, what the policy runs."""
         super().__init__()
         self.save_hyperparameters(logger=False)
         self.model = build_model(model)

@@ -181,20 +181,28 @@ def build_module(cfg: DictConfig, checked: dict, dm):
             f"data.tactile_size={cfg.data.tactile_size} must equal backbone.image_size={cfg.backbone.image_size}: "
             "the touch encoder is a copy of the vision tower (same patch grid and position embeddings)"
         )
-    module = TauModule(
+    return TauModule(
         model=checked["model"],
         optim=checked["optim"],
         stats=data_stats(dm),
         seed=int(cfg.seed),
         val_num_steps=cfg.get("val_num_steps"),
         dataset=dataset_record(dm),
+        processor=dm.processor.to_dict(),
     )
-    init = cfg.backbone.get("init")
-    if init:  # pretrained weights (a resumed run's checkpoint, loaded later by Lightning, wins over them)
-        from tau.models.init import init_from_checkpoint
 
-        log.info("%s", init_from_checkpoint(module.model, init, strict=bool(cfg.backbone.get("init_strict", True))))
-    return module
+
+def training_memory_estimate(model, batch_size: int):
+    """Parameters, gradients, AdamW state and backbone activations (tau/backbone/memory.py); None without a backbone."""
+    from tau.backbone import Pi05Model
+    from tau.backbone.memory import estimate_for_model
+
+    backbone = getattr(model, "backbone", None)
+    if not isinstance(backbone, Pi05Model):
+        return None
+    tactile = getattr(model, "tactile", None)
+    extra = 0 if tactile is None else 2 * tactile.tokens_per_sensor(backbone.config.num_image_tokens)
+    return estimate_for_model(model, batch_size=batch_size, num_images=len(model.cameras), extra_prefix_tokens=extra)
 
 
 def train(cfg: DictConfig) -> tuple[dict, dict]:
@@ -219,6 +227,9 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
             lg.log_hyperparams({"config": resolved})
         dm = build_datamodule(cfg)
         module = build_module(cfg, checked, dm)
+        estimate = training_memory_estimate(module.model, int(cfg.data.batch_size))
+        if estimate is not None:
+            log.info(estimate.format())
         if ckpt is not None:
             check_state_fits(
                 module, ckpt, ckpt_path, spec_differences(ckpt["hyper_parameters"]["model"], checked["model"])

@@ -78,6 +78,7 @@ TABLE2 = Study(
     },
 )
 
+
 def _table1_paper() -> dict:
     """Final-stage rates of paper Table 1, from its one source in this repository (tau/models/table1.py)."""
     from tau.models.table1 import TABLE1 as ROWS

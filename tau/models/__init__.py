@@ -1,4 +1,4 @@
-"""The model seam (`tau.models.base`) and the built-in models: τ (`tau.model.TauModel`) and π0.5.
+"""The model seam (`tau.models.base`) and the built-in models: τ (`tau.model.TauModel`), π0.5 and π0.
 
 A new model is one folder here (`tau/models/<name>/`, a `BaseModel` subclass and its config
 dataclass) plus `conf/model/<name>.yaml` with its `_target_`: README, "Extending τ".
@@ -15,6 +15,7 @@ from tau.models.base import (
     model_spec,
     resolve_model_class,
 )
+from tau.models.pi0 import Pi0, Pi0ModelConfig
 from tau.models.pi05 import Pi05, Pi05ModelConfig
 from tau.models.privileged import PrivilegedPolicy  # noqa: F401  (ladder rung 3: an analysis model, never a default)
 
@@ -31,6 +32,8 @@ __all__ = [
     "ForceFlowModel",
     "ForceVLAConfig",
     "ForceVLAModel",
+    "Pi0",
+    "Pi0ModelConfig",
     "Pi05",
     "Pi05ModelConfig",
     "TRexConfig",

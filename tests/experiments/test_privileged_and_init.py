@@ -6,8 +6,7 @@ import torch
 from tau.conf import build_config
 from tau.model import TauConfig, TauModel
 from tau.models.base import build_model, model_spec
-from tau.models.checkpoint import CheckpointError, save_inference_checkpoint
-from tau.models.init import init_from_checkpoint
+from tau.models.checkpoint import save_inference_checkpoint
 from tau.models.pi05 import Pi05, Pi05ModelConfig
 from tau.models.privileged import PrivilegedConfig, PrivilegedPolicy
 from tau.testing import make_batch
@@ -69,37 +68,23 @@ def _pi05_base(tmp_path, seed=3, **backbone):
 
 
 def test_tau_starts_from_a_pi05_base_with_e_tou_and_the_ssl_targets_from_its_vision_tower(tmp_path):
+    """The study's fine-tune: `backbone.init=<base>/checkpoints/last` (τ layout) through the one loader."""
     base, path = _pi05_base(tmp_path)
     torch.manual_seed(0)
-    tau = TauModel(build_config(TauConfig, {}, "model"))
-    adapter_before = {k: v.clone() for k, v in tau.tactile.state_dict().items() if "touch_encoder" not in k}
-    report = init_from_checkpoint(tau, path)
-    assert report.loaded == len(base.backbone.state_dict()) and not report.missing
-    assert report.refilled == ["ssl.target_encoder", "tactile.touch_encoder.tower"]
+    fresh = TauModel(build_config(TauConfig, {}, "model"))
+    torch.manual_seed(0)
+    tau = TauModel(build_config(TauConfig, {"backbone": {"init": str(path)}}, "model"))
     for k, v in base.backbone.state_dict().items():
         assert torch.equal(tau.backbone.state_dict()[k], v), k
     tower = base.backbone.vision_tower.state_dict()
     for copy in (tau.tactile.touch_encoder.tower, tau.ssl.target_encoder):
         for k, v in copy.state_dict().items():
             assert torch.equal(v, tower[k]), k
-    for k, v in tau.tactile.state_dict().items():  # τ's own adapter keeps its fresh initialization
-        if k in adapter_before:
-            assert torch.equal(v, adapter_before[k]), k
+    own = {k: v for k, v in fresh.tactile.state_dict().items() if "touch_encoder" not in k}
+    assert own and all(torch.equal(tau.tactile.state_dict()[k], v) for k, v in own.items())  # τ's adapter: fresh
 
 
 def test_a_base_of_another_size_is_refused_before_loading(tmp_path):
     _, path = _pi05_base(tmp_path, image_size=32)
-    tau = TauModel(build_config(TauConfig, {}, "model"))
-    with pytest.raises(CheckpointError, match=r"image_size: checkpoint 32, config 64"):
-        init_from_checkpoint(tau, path)
-    with pytest.raises(FileNotFoundError, match="no config.json"):
-        init_from_checkpoint(tau, tmp_path / "nowhere")
-
-
-def test_a_run_directory_means_its_last_checkpoint(tmp_path):
-    base, _ = _pi05_base(tmp_path)
-    save_inference_checkpoint(tmp_path / "run" / "checkpoints" / "last", base)
-    other = Pi05(build_config(Pi05ModelConfig, {}, "model"))
-    init_from_checkpoint(other, tmp_path / "run")
-    key = next(iter(base.backbone.state_dict()))
-    assert torch.equal(other.backbone.state_dict()[key], base.backbone.state_dict()[key])
+    with pytest.raises(ValueError, match=r"image_size: config 64, checkpoint 32"):
+        TauModel(build_config(TauConfig, {"backbone": {"init": str(path)}}, "model"))
