@@ -179,34 +179,48 @@ def load_table(path: str | Path) -> dict:
     return json.loads((path / "table.json" if path.is_dir() else path).read_text())
 
 
-def ssl_weights(dataset_root: str | Path, offsets=(3, 6, 9), max_episodes: int = 40) -> pd.DataFrame:
-    """The SSL weights w of Eq. 8 over a data set's (t, t + Δk) pairs, computed by the training code
-    (`tau.ssl.ssl_weights` on the normalized maps, c̄ pooled over the offsets as `ssl.cbar_mode=pooled`).
-    Pairs past an episode's end are left out (training gives them w = 0 and drops them from the mean).
-    Returns a DataFrame with columns offset, w, task (one row per pair; the first `max_episodes` episodes)."""
+def ssl_weights(checkpoint: str | Path, offsets=(3, 6, 9), max_episodes: int = 40, dataset_root=None) -> pd.DataFrame:
+    """The SSL weights w of Eq. 8 over a run's training data's (t, t + Δk) pairs, as training computed them.
+
+    checkpoint: an inference checkpoint (`<run>/checkpoints/last`) or a run directory. Its config.json
+    gives the processor (the maps the model sees: normalized and pad-resized to Rt), c̄ (`stats`
+    "cbar_per_offset", pooled over `offsets` as `ssl.cbar_mode=pooled`) and the data set
+    (`dataset.root`, unless `dataset_root` is given). w is `tau.ssl.ssl_weights` with SSLConfig's
+    clip and δ. Pairs past an episode's end are left out (training gives them w = 0).
+    Returns a DataFrame with columns offset, w, task (one row per pair; the first `max_episodes` episodes).
+    """
+    import json
+
     import numpy as np
     import torch
 
     from datamodules.format import TACTILE_KEYS, LeRobotDataset
-    from datamodules.stats import normalize_tactile
+    from tau.processor import Processor
     from tau.ssl import SSLConfig
     from tau.ssl import ssl_weights as weights
 
-    reader = LeRobotDataset(Path(dataset_root))
-    scales, per = reader.tau_stats["tactile_scale"], reader.tau_stats["cbar_per_offset"]
-    cfg = SSLConfig()
+    checkpoint = Path(checkpoint)
+    if not (checkpoint / "config.json").is_file():
+        checkpoint = checkpoint / "checkpoints" / "last"
+    config = json.loads((checkpoint / "config.json").read_text())
+    if not config.get("processor"):
+        raise ValueError(f"{checkpoint}/config.json has no processor: a checkpoint older than the shared processor")
+    processor = Processor.from_dict(config["processor"])
+    per = (config.get("stats") or {}).get("cbar_per_offset")
+    if not per or any(per[d - 1] is None for d in offsets):
+        raise ValueError(f"{checkpoint}/config.json stats: no c̄ for offsets {list(offsets)} (a model without touch)")
     cbar = torch.tensor(float(np.mean([per[d - 1] for d in offsets])))
+    reader = LeRobotDataset(Path(dataset_root or config["dataset"]["root"]))
+    cfg = SSLConfig()
     rows = []
     for ep in range(min(max_episodes, reader.num_episodes)):
         arrays = reader.episode_frames(ep, list(TACTILE_KEYS))
-        maps = normalize_tactile(
-            torch.from_numpy(np.stack([arrays[k] for k in TACTILE_KEYS], 1).astype(np.float32)), scales
-        )
+        maps = processor.tactile(np.stack([arrays[k] for k in TACTILE_KEYS], 1).astype(np.float32))  # (T, S, C, Rt, Rt)
         task = reader.episodes[ep].task
         for d in offsets:
             if len(maps) <= d:
                 continue
-            now, later = maps[:-d], maps[d:]  # (T - d, S, C, h, w)
+            now, later = maps[:-d], maps[d:]  # (T - d, S, C, Rt, Rt)
             pad = torch.zeros(len(now), 1, dtype=torch.bool)
             w, _ = weights(now, later[:, None], pad, cbar, cfg.w_min, cfg.w_max, cfg.delta)  # (T - d, 1)
             rows += [{"offset": d, "w": float(x), "task": task} for x in w[:, 0]]
