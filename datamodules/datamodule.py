@@ -57,6 +57,9 @@ from tau.sensors import SHEAR_NORMS, TACTILE_KEYS
 
 log = logging.getLogger(__name__)
 STATE_KEY, ACTION_KEY = NORM_KEYS
+# Optional per-frame features passed through raw (float32, not normalized) as sample[name] when the data set
+# has them: TacAura-Sim's privileged object state, read only by the analysis model tau/models/privileged/.
+PASSTHROUGH_KEYS = {"privileged": "observation.privileged"}
 
 
 @dataclass
@@ -270,6 +273,7 @@ class TacAuraDataset(Dataset):
         if cached is not None:
             return cached
         keys = [STATE_KEY, ACTION_KEY, "task_index", *TACTILE_KEYS]
+        keys += [k for k in PASSTHROUGH_KEYS.values() if k in self.reader.features]
         arrays = self.reader.episode_frames(ep, keys, validate=False)  # validated once, at setup
         if self.decode_whole_episodes:
             length = self.reader.episodes[ep].length
@@ -316,6 +320,9 @@ class TacAuraDataset(Dataset):
         sample["state"] = p.state(state)
         sample["actions"] = p.actions(data[ACTION_KEY][np.minimum(horizon, length - 1)], state)  # (H, A)
         sample["action_is_pad"] = torch.from_numpy(horizon >= length)
+        for name, key in PASSTHROUGH_KEYS.items():
+            if key in data:
+                sample[name] = torch.from_numpy(np.array(data[key][t], dtype=np.float32))  # a copy: writable
         sample["task"] = p.task(self.reader.tasks[int(data["task_index"][t])])
         sample["episode_index"] = torch.tensor(ep, dtype=torch.int64)
         sample["frame_index"] = torch.tensor(t, dtype=torch.int64)

@@ -183,7 +183,7 @@ class Pi05Config:
             False (default) averages over the real `action_dim` dims only.
         pad_state_in_prompt: discretize the state zero-padded to `max_action_dim` (LeRobot's
             pi05 processor) instead of at its real width (openpi's transform order).
-        init: a pretrained checkpoint directory (openpi or LeRobot layout) the weights start from
+        init: a pretrained checkpoint directory (openpi, LeRobot or τ layout) the weights start from
             (`tau/checkpoints/init.py`); its sizes must be this config's, its training conventions
             replace this config's (announced) unless `init_conventions="config"`.
         init_strict: a checkpoint that lacks, adds or reshapes a tensor is an error (False: load

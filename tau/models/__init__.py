@@ -17,6 +17,7 @@ from tau.models.base import (
 )
 from tau.models.pi0 import Pi0, Pi0ModelConfig
 from tau.models.pi05 import Pi05, Pi05ModelConfig
+from tau.models.privileged import PrivilegedPolicy  # noqa: F401  (ladder rung 3: an analysis model, never a default)
 
 # isort: split
 # The paper's Table 1 baselines (they register themselves; after pi05, which two of them extend).

@@ -2,6 +2,7 @@
 
     python -m tau.sim.collect task=plug_insertion episodes=100 out=DIR [seed=0 image_size=128 variant=nominal]
     python -m tau.sim.collect task=all episodes=20 out=DIR workers=2  # the four tasks in one data set
+    python -m tau.sim.collect task=all variant=nominal,unseen_objects,distractors episodes=30 out=DIR  # + variants
     python -m tau.sim.collect task=usb_insertion episodes=5 out=RAW_DIR --raw
 
 Frame t holds the observation at t, the action sent at t, and `stage` = the number of stages latched
@@ -44,7 +45,28 @@ from tau.sim.tactile import PADS, TactileConfig
 
 # Bump when the simulator's scenes, physics or sensors change what a collection writes, so that
 # cached data sets (`ensure_dataset`, the embedded default) are re-collected. 2: arm links collide.
-SIM_VERSION = 2
+# 3: every frame records the privileged object state (`observation.privileged`).
+SIM_VERSION = 3
+
+# The privileged object state recorded per frame as `observation.privileged` (float32, PRIVILEGED_DIM):
+# what the scripted expert reads, for the analysis model of ladder rung 3 (tau/models/privileged/), never
+# a policy input otherwise. Units are fixed here so the vector is O(1) without data statistics:
+# positions in dm relative to WORKSPACE_ORIGIN, the object-minus-TCP offset in cm (the grasp and the
+# in-hand slip live at mm scale), rotations as the first two columns of the rotation matrix (6D), the
+# face-surface contact force in units of 10 N, the erased fraction of the board.
+PRIVILEGED_KEY = "observation.privileged"
+PRIVILEGED_LAYOUT = (
+    ("tcp_pos_dm", 3),
+    ("obj_pos_dm", 3),
+    ("obj_rot6", 6),
+    ("target_pos_dm", 3),
+    ("target_rot6", 6),
+    ("obj_minus_tcp_cm", 3),
+    ("face_force_10n", 1),
+    ("coverage", 1),
+)
+PRIVILEGED_DIM = sum(n for _, n in PRIVILEGED_LAYOUT)
+WORKSPACE_ORIGIN = np.array([0.5, 0.0, 0.0])  # m, robot base frame: the middle of the placement ranges
 
 
 @dataclass(frozen=True)
@@ -54,6 +76,9 @@ class CollectConfig:
     episodes: successful episodes per task.
     out: output directory (data set root, or raw directory with --raw).
     seed: first episode seed; image_size: square camera resolution; tactile_height/width: taxel grid.
+    variant: nominal | unseen_objects | distractors, or a comma list (each task collected in each variant,
+        `episodes` each, in that order). Collection uses object / distractor set 0 of a variant
+        (variant_index 0); set 1 is never collected, so eval's odd trials of a variant stay unseen.
     randomization: wide | moderate placement ranges; camera_preset: standard | close (EnvConfig).
         Both are stored in meta/tau_sim.json ("env"), so evaluation can render what training saw.
     tail_steps: frames kept after the final stage is reached.
@@ -82,21 +107,27 @@ class CollectConfig:
             raise ValueError("CollectConfig.out: give an output directory (out=DIR)")
         if self.episodes < 1:
             raise ValueError(f"CollectConfig.episodes={self.episodes}; expected >= 1")
-        if self.variant not in VARIANTS:
-            raise ValueError(f"CollectConfig.variant={self.variant!r}; expected one of {VARIANTS}")
+        bad = [v for v in self.variants if v not in VARIANTS]
+        if bad or not self.variants or len(set(self.variants)) != len(self.variants):
+            raise ValueError(f"CollectConfig.variant={self.variant!r}; expected distinct values of {VARIANTS}")
         for t in self.tasks:  # CollectConfig.task: raises on an unknown task, with a did-you-mean
-            self.env_config(t)
+            for v in self.variants:
+                self.env_config(t, variant=v)
 
     @property
     def tasks(self) -> tuple[str, ...]:
         return parse_tasks(self.task)
 
+    @property
+    def variants(self) -> tuple[str, ...]:
+        return tuple(v for v in self.variant.split(",") if v)
+
     def env_config(self, task: str, **kw) -> EnvConfig:
         """The env every episode of `task` is collected in (validates the env options)."""
         tactile = TactileConfig(height=self.tactile_height, width=self.tactile_width)
+        kw.setdefault("variant", self.variants[0])
         return EnvConfig(
             task=task,
-            variant=self.variant,
             randomization=self.randomization,
             camera_preset=self.camera_preset,
             image_size=self.image_size,
@@ -130,14 +161,40 @@ def read_env_record(root: str | Path) -> dict:
     return {**default, "image_size": log["config"]["image_size"], "variant": log["config"]["variant"]}
 
 
+def privileged_vector(env: TacAuraEnv) -> np.ndarray:
+    """The env's privileged object state as the (PRIVILEGED_DIM,) float32 vector of PRIVILEGED_LAYOUT.
+
+    target = the hole entrance (insertion), the marked region's centre (erasing) or the paper's top
+    (stamp). Tasks without a contact force or a coverage record 0 there."""
+    p = env.privileged()
+    target = p.get("hole_pos", p.get("region_center", p.get("surface_pos")))
+    target_mat = p.get("hole_mat", p.get("surface_mat"))
+    if target is None or target_mat is None:
+        raise ValueError(f"task {env.spec.name}: its privileged() has no hole_pos/surface_pos (a target frame)")
+    parts = [
+        (p["tcp_pos"] - WORKSPACE_ORIGIN) * 10.0,
+        (p["obj_pos"] - WORKSPACE_ORIGIN) * 10.0,
+        p["obj_mat"][:, :2].T.reshape(6),
+        (np.asarray(target) - WORKSPACE_ORIGIN) * 10.0,
+        np.asarray(target_mat)[:, :2].T.reshape(6),
+        (p["obj_pos"] - p["tcp_pos"]) * 100.0,
+        [float(p.get("face_force", 0.0)) / 10.0],
+        [float(p.get("coverage", 0.0))],
+    ]
+    vec = np.concatenate([np.asarray(x, dtype=np.float64).reshape(-1) for x in parts]).astype(np.float32)
+    if vec.shape != (PRIVILEGED_DIM,) or not np.all(np.isfinite(vec)):
+        raise ValueError(f"task {env.spec.name}: privileged vector {vec.shape} is not a finite ({PRIVILEGED_DIM},)")
+    return vec
+
+
 def rollout(env: TacAuraEnv, seed: int, expert_cfg: ExpertConfig, tail_steps: int = 3) -> tuple[list[dict], dict]:
-    """One expert episode; returns (frames [{obs, action, stage}], last info)."""
+    """One expert episode; returns (frames [{obs, action, stage, privileged}], last info)."""
     obs = env.reset(seed)
     expert = make_expert(env, expert_cfg, seed)
     frames, stage, tail, info = [], 0, 0, {"success": False}
     for _ in range(env.max_steps):
         action = expert.act()
-        frames.append({"obs": obs, "action": action, "stage": stage})
+        frames.append({"obs": obs, "action": action, "stage": stage, "privileged": privileged_vector(env)})
         obs, info = env.step(action)
         stage = info["stage"]
         if info["success"]:
@@ -156,6 +213,7 @@ def _frame_record(f: dict, cameras) -> dict:
             "observation.state": obs["state"].astype(np.float32),
             "action": f["action"].astype(np.float32),
             "stage": np.int64(f["stage"]),
+            PRIVILEGED_KEY: f["privileged"],
         },
     )
     return out
@@ -208,12 +266,19 @@ def collect(cfg: CollectConfig) -> Path:
     from datamodules.format import DatasetWriter, tau_features
     from datamodules.stats import StatsMetaWriter
 
-    env_cfgs = [cfg.env_config(t) for t in cfg.tasks]
+    pairs = [(t, v) for t in cfg.tasks for v in cfg.variants]
+    env_cfgs = [cfg.env_config(t, variant=v) for t, v in pairs]
     tact = env_cfgs[0].tactile
     features = tau_features(
         cameras=dict.fromkeys(env_cfgs[0].cameras, (cfg.image_size, cfg.image_size)),
         tactile_shape=(3, tact.height, tact.width),
     )
+    features[PRIVILEGED_KEY] = {
+        "dtype": "float32",
+        "shape": [PRIVILEGED_DIM],
+        "names": None,
+        "info": {"layout": [[name, n] for name, n in PRIVILEGED_LAYOUT], "origin_m": WORKSPACE_ORIGIN.tolist()},
+    }
     writer = DatasetWriter.create(
         cfg.out,
         fps=int(env_cfgs[0].control_hz),
@@ -225,12 +290,12 @@ def collect(cfg: CollectConfig) -> Path:
     log = {
         "config": asdict(cfg),
         "sim_version": SIM_VERSION,
-        "env": env_record(env_cfgs[0]),
+        "env": {**env_record(env_cfgs[0]), "variant": cfg.variant},
         "episodes": [],
         "failed_seeds": {},
     }
     try:
-        for task, env_cfg in zip(cfg.tasks, env_cfgs):
+        for (task, variant), env_cfg in zip(pairs, env_cfgs):
             kept, failed = 0, []
             instruction = get_task(task).instruction
             for seed, records, info in _episodes_in_seed_order(env_cfg, cfg):
@@ -242,6 +307,7 @@ def collect(cfg: CollectConfig) -> Path:
                         {
                             "episode_index": ep,
                             "task": task,
+                            "variant": variant,
                             "seed": seed,
                             "length": len(records),
                             "latent": info["latent"],
@@ -254,9 +320,9 @@ def collect(cfg: CollectConfig) -> Path:
                     break
                 if len(failed) > max(5, cfg.episodes // 2):
                     raise RuntimeError(
-                        f"collect {task}: the expert failed on seeds {failed}; more than half of the attempts"
+                        f"collect {task} ({variant}): the expert failed on seeds {failed}; more than half of the attempts"
                     )
-            log["failed_seeds"][task] = failed
+            log["failed_seeds"][task if len(cfg.variants) == 1 else f"{task}/{variant}"] = failed
         return writer.finalize(extra_meta={SIM_RECORD: log})  # the record is part of the atomic write
     except BaseException:
         writer.abort()
@@ -390,8 +456,21 @@ SIM_RECORD = "tau_sim.json"  # meta/tau_sim.json: the simulator's record, its ma
 _NOT_COMPARED = ("out", "overwrite", "workers")  # do not change what a collection writes
 
 
-def ensure_dataset(root, tasks=TASK_NAMES, episodes_per_task: int = 10, seed: int = 0, image_size: int = 64) -> Path:
+def ensure_dataset(
+    root,
+    tasks=TASK_NAMES,
+    episodes_per_task: int = 10,
+    seed: int = 0,
+    image_size: int = 64,
+    variant: str = "nominal",
+    randomization: str = "wide",
+    camera_preset: str = "standard",
+    workers: int = 1,
+) -> Path:
     """The embedded default data set: collected once, reused while its parameters match.
+
+    variant, randomization, camera_preset: CollectConfig's (the studies' data sets, tau/experiments);
+    workers: rollout processes (the data set does not depend on it).
 
     The parameters and `SIM_VERSION` are stored in meta/tau_sim.json (fields added to CollectConfig
     later compare at their defaults, so an older record still matches). root is collected into only
@@ -408,7 +487,11 @@ def ensure_dataset(root, tasks=TASK_NAMES, episodes_per_task: int = 10, seed: in
         out=str(root),
         seed=seed,
         image_size=image_size,
+        variant=variant,
+        randomization=randomization,
+        camera_preset=camera_preset,
         overwrite=True,
+        workers=workers,
     )
     record = _read_record(root)
     if record is not None and _same_collection(record, cfg):
