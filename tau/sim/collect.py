@@ -18,6 +18,7 @@ offset, with timestamp jitter and a host-clock epoch, for the converter's end-to
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from dataclasses import asdict, dataclass, fields
@@ -161,16 +162,18 @@ def read_env_record(root: str | Path) -> dict:
     return {**default, "image_size": log["config"]["image_size"], "variant": log["config"]["variant"]}
 
 
-def privileged_vector(env: TacAuraEnv) -> np.ndarray:
+def privileged_vector(env: TacAuraEnv) -> np.ndarray | None:
     """The env's privileged object state as the (PRIVILEGED_DIM,) float32 vector of PRIVILEGED_LAYOUT.
 
     target = the hole entrance (insertion), the marked region's centre (erasing) or the paper's top
-    (stamp). Tasks without a contact force or a coverage record 0 there."""
+    (stamp). Tasks without a contact force or a coverage record 0 there. None for a task whose
+    `privileged()` names no target frame (a registered task of the user's own): such a collection
+    records no `observation.privileged` (`model=privileged` then refuses the data set)."""
     p = env.privileged()
     target = p.get("hole_pos", p.get("region_center", p.get("surface_pos")))
     target_mat = p.get("hole_mat", p.get("surface_mat"))
-    if target is None or target_mat is None:
-        raise ValueError(f"task {env.spec.name}: its privileged() has no hole_pos/surface_pos (a target frame)")
+    if target is None or target_mat is None or "tcp_pos" not in p or "obj_pos" not in p:
+        return None
     parts = [
         (p["tcp_pos"] - WORKSPACE_ORIGIN) * 10.0,
         (p["obj_pos"] - WORKSPACE_ORIGIN) * 10.0,
@@ -185,6 +188,16 @@ def privileged_vector(env: TacAuraEnv) -> np.ndarray:
     if vec.shape != (PRIVILEGED_DIM,) or not np.all(np.isfinite(vec)):
         raise ValueError(f"task {env.spec.name}: privileged vector {vec.shape} is not a finite ({PRIVILEGED_DIM},)")
     return vec
+
+
+def records_privileged(env_cfgs: list[EnvConfig]) -> bool:
+    """Whether every task of a collection has the privileged object state (`privileged_vector`)."""
+    for task in dict.fromkeys(c.task for c in env_cfgs):
+        env = TacAuraEnv(next(dataclasses.replace(c, cameras=()) for c in env_cfgs if c.task == task))
+        env.reset(0)
+        if privileged_vector(env) is None:
+            return False
+    return True
 
 
 def rollout(env: TacAuraEnv, seed: int, expert_cfg: ExpertConfig, tail_steps: int = 3) -> tuple[list[dict], dict]:
@@ -213,9 +226,10 @@ def _frame_record(f: dict, cameras) -> dict:
             "observation.state": obs["state"].astype(np.float32),
             "action": f["action"].astype(np.float32),
             "stage": np.int64(f["stage"]),
-            PRIVILEGED_KEY: f["privileged"],
         },
     )
+    if f["privileged"] is not None:
+        out[PRIVILEGED_KEY] = f["privileged"]
     return out
 
 
@@ -273,12 +287,13 @@ def collect(cfg: CollectConfig) -> Path:
         cameras=dict.fromkeys(env_cfgs[0].cameras, (cfg.image_size, cfg.image_size)),
         tactile_shape=(3, tact.height, tact.width),
     )
-    features[PRIVILEGED_KEY] = {
-        "dtype": "float32",
-        "shape": [PRIVILEGED_DIM],
-        "names": None,
-        "info": {"layout": [[name, n] for name, n in PRIVILEGED_LAYOUT], "origin_m": WORKSPACE_ORIGIN.tolist()},
-    }
+    if records_privileged(env_cfgs):
+        features[PRIVILEGED_KEY] = {
+            "dtype": "float32",
+            "shape": [PRIVILEGED_DIM],
+            "names": None,
+            "info": {"layout": [[name, n] for name, n in PRIVILEGED_LAYOUT], "origin_m": WORKSPACE_ORIGIN.tolist()},
+        }
     writer = DatasetWriter.create(
         cfg.out,
         fps=int(env_cfgs[0].control_hz),

@@ -13,6 +13,8 @@ from tau.conf import register_resolvers, register_schemas
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
+# The paper's recipe (Tables 1-2 rows); the sim_* experiments are the CPU-scale studies (tests/experiments).
+PAPER_EXPERIMENTS = [e for e in EXPERIMENTS if not e.startswith("sim_")]
 
 
 @pytest.fixture(scope="session")

@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 
 from tau.ssl import VIEWS
 from tau.train import train
-from tests.framework.conftest import CONF_DIR, EXPERIMENTS, compose_train
+from tests.framework.conftest import CONF_DIR, EXPERIMENTS, PAPER_EXPERIMENTS, compose_train
 
 FAST = ["trainer.fast_dev_run=true", "test_after_fit=false"]
 TINY = ["backbone=tiny", "data=synthetic", "trainer=cpu", "optim=quick"]
@@ -26,7 +26,7 @@ def test_there_is_an_experiment_per_tau_row_of_tables_1_and_2():
     }
 
 
-@pytest.mark.parametrize("experiment", EXPERIMENTS)
+@pytest.mark.parametrize("experiment", PAPER_EXPERIMENTS)
 def test_experiment_composes_to_the_paper_recipe(experiment, tmp_path):
     cfg = compose_train([f"experiment={experiment}", "data.root=/unused"], tmp_path)
     assert cfg.backbone.size_name == "pi05" and cfg.optim.lr == 5e-5 and cfg.optim.warmup_steps == 10000
