@@ -27,15 +27,16 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import torch
 
+from tau import sensors
 from tau.processor import Processor
-from tau.sensors import NUM_CHANNELS, NUM_SENSORS, TACTILE_KEYS, tactile_change_norm
+from tau.sensors import tactile_change_norm
 
 
 class ModelMapChange:
     """tactile_change_norm(P(a), P(b)) for normalized native maps a, b, P = the processor's resize with padding."""
 
     def __init__(self, processor: Processor, height: int, width: int) -> None:
-        self.numel = NUM_CHANNELS * processor.tactile_size**2  # the RMS runs over the whole padded map
+        self.numel = sensors.NUM_CHANNELS * processor.tactile_size**2  # the RMS runs over the whole padded map
         ry = self._axis(processor, height, width, axis=0)  # (Rt, h)
         rx = self._axis(processor, height, width, axis=1)  # (Rt, w)
         self.gy, self.gx = ry.T @ ry, rx.T @ rx  # (h, h), (w, w)
@@ -99,7 +100,7 @@ class CbarAccumulator:
 
 def chunk_rows(shape: Sequence[int], chunk_mb: float) -> int:
     """Frames per chunk so both sensors' (C, h, w) maps, as float64 differences, take about chunk_mb."""
-    frame_bytes = 8 * NUM_SENSORS * int(np.prod(shape))
+    frame_bytes = 8 * sensors.NUM_SENSORS * int(np.prod(shape))
     return max(1, int(chunk_mb * 1e6) // frame_bytes)
 
 
@@ -115,13 +116,15 @@ def scan_episodes(
     """Validate the numeric columns of `episodes` (raises a DataError naming file, episode, frame and
     key) and return c̄ per offset over the training episodes, on the processor's maps."""
     train = set(train_episodes)
-    shape = tuple(int(s) for s in reader.features[TACTILE_KEYS[0]]["shape"])  # (C, h, w)
+    shape = tuple(int(s) for s in reader.features[sensors.TACTILE_KEYS[0]]["shape"])  # (C, h, w)
     acc = CbarAccumulator(offsets, ModelMapChange(processor, shape[1], shape[2]))
-    keys = list(dict.fromkeys([*numeric_keys, *TACTILE_KEYS]))
+    keys = list(dict.fromkeys([*numeric_keys, *sensors.TACTILE_KEYS]))
     for ep in episodes:
         acc.start_episode()
         for _, arrays in reader.episode_chunks(ep, keys, validate=True, max_rows=chunk_rows(shape, chunk_mb)):
             if ep in train:
-                sides = [processor.normalize_tactile(np.asarray(arrays[k], dtype=np.float32)) for k in TACTILE_KEYS]
+                sides = [
+                    processor.normalize_tactile(np.asarray(arrays[k], dtype=np.float32)) for k in sensors.TACTILE_KEYS
+                ]
                 acc.add(torch.stack(sides, dim=1))  # (n, S, C, h, w)
     return acc.result()

@@ -57,7 +57,6 @@ from datamodules.raw import (
     ACTION_DIM,
     JOINT_STREAMS,
     STATE_DIM,
-    TACTILE_SENSORS,
     EpisodeHeader,
     FrameSource,
     RawEpisode,
@@ -72,6 +71,7 @@ from datamodules.sync import (
     interpolate_joints,
     stream_report,
 )
+from tau import sensors
 
 PROVENANCE = "meta/tau_provenance.json"
 PROVENANCE_VERSION = 1
@@ -418,7 +418,7 @@ class Conversion:
             action_dim=self.config.action_dim,
             stage=False,
         )
-        self.tactile_dtype = np.dtype(features[f"observation.tactile.{TACTILE_SENSORS[0]}"]["dtype"])
+        self.tactile_dtype = np.dtype(features[sensors.TACTILE_KEYS[0]]["dtype"])
         return DatasetWriter.create(
             self.config.out_dir,
             fps=self.config.fps,

@@ -37,7 +37,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from datamodules.cbar import scan_episodes
-from datamodules.errors import CameraNotFoundError, DataError, MissingStreamError
+from datamodules.errors import CameraNotFoundError, DataError, MissingStreamError, SchemaError
 from datamodules.format.reader import LeRobotDataset
 from datamodules.sampler import ResumableSampler
 from datamodules.stats import (
@@ -52,8 +52,8 @@ from datamodules.stats import (
     write_stats,
 )
 from datamodules.transforms import AugmentConfig, augment_image, is_wrist_camera
+from tau import sensors
 from tau.processor import ACTION_MODES, Processor, delta_mask
-from tau.sensors import SHEAR_NORMS, TACTILE_KEYS
 
 log = logging.getLogger(__name__)
 STATE_KEY, ACTION_KEY = NORM_KEYS
@@ -130,7 +130,7 @@ class TacAuraDataConfig:
             raise ValueError(f"data.cache_mb={self.cache_mb}; expected >= 0")
         for name, value, choices in (
             ("action_mode", self.action_mode, ACTION_MODES),
-            ("shear_norm", self.shear_norm, SHEAR_NORMS),
+            ("shear_norm", self.shear_norm, sensors.SHEAR_NORMS),
         ):
             if value not in choices:
                 raise ValueError(f"data.{name}={value!r}; expected one of {choices}")
@@ -269,7 +269,7 @@ class TacAuraDataset(Dataset):
         cached = self._cache.get(ep)
         if cached is not None:
             return cached
-        keys = [STATE_KEY, ACTION_KEY, "task_index", *TACTILE_KEYS]
+        keys = [STATE_KEY, ACTION_KEY, "task_index", *sensors.TACTILE_KEYS]
         arrays = self.reader.episode_frames(ep, keys, validate=False)  # validated once, at setup
         if self.decode_whole_episodes:
             length = self.reader.episodes[ep].length
@@ -332,7 +332,7 @@ class TacAuraDataset(Dataset):
 
     def _tactile(self, data: dict, idx: np.ndarray) -> torch.Tensor:
         """raw float16 maps at frames idx -> (N, S, C, Rt, Rt) as the model sees them."""
-        both = np.stack([data[k][idx] for k in TACTILE_KEYS], axis=1)  # (N, S, C, h, w)
+        both = np.stack([data[k][idx] for k in sensors.TACTILE_KEYS], axis=1)  # (N, S, C, h, w)
         return self.processor.tactile(both.astype(np.float32))
 
 
@@ -408,11 +408,22 @@ class TacAuraDataModule(L.LightningDataModule):
                         value=cam,
                         expected=available,
                     )
-        for key in (STATE_KEY, ACTION_KEY, *TACTILE_KEYS):
+        for key in (STATE_KEY, ACTION_KEY, *sensors.TACTILE_KEYS):
             if key not in reader.features:
                 raise MissingStreamError(
                     "the τ DataModule needs this stream", file=info, key=key, expected=sorted(reader.features)
                 )
+        unread = sorted(
+            k for k in reader.features if k.startswith(sensors.FEATURE_PREFIX) and k not in sensors.TACTILE_KEYS
+        )
+        if unread:  # a sensor of the data set that the spec does not name would be left out silently
+            raise SchemaError(
+                "the data set has a tactile sensor that tau.sensors.SENSORS does not name (README 'Extending τ')",
+                file=info,
+                key=unread[0],
+                value=unread,
+                expected=list(sensors.TACTILE_KEYS),
+            )
 
     # --------------------------------------------------------------- statistics
     def _load_stats(self, reader: LeRobotDataset) -> tuple[dict, dict, tuple[Path, Path]]:
@@ -420,7 +431,7 @@ class TacAuraDataModule(L.LightningDataModule):
         into stats_dir when missing or outdated there, never written into the data set."""
         meta = reader.root / "meta"
         files = (meta / "stats.json", meta / "tau_stats.json")
-        keys = [STATE_KEY, ACTION_KEY, *TACTILE_KEYS]
+        keys = [STATE_KEY, ACTION_KEY, *sensors.TACTILE_KEYS]
         problem = None
         if reader.stats is None or reader.tau_stats is None:
             missing = [f.name for f, s in zip(files, (reader.stats, reader.tau_stats)) if s is None]

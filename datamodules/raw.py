@@ -51,11 +51,10 @@ from datamodules.errors import (
     TimestampError,
 )
 from datamodules.sync import timestamp_problem
+from tau import sensors  # the tactile sensors' names and channels (tau/sensors.py)
 
 FORMAT_VERSION = 1
 JOINT_STREAMS = ("robot/joint_state", "robot/leader_joints")
-TACTILE_SENSORS = ("left", "right")  # the τ paper's two fingertip sensors
-TACTILE_CHANNELS = 3  # [normal, shear_x, shear_y] (paper: 1-channel normal + 2-channel shear)
 TACTILE_DTYPES = (np.dtype(np.float16), np.dtype(np.float32))
 JOINT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 TIMESTAMP_DTYPE = np.dtype(np.float64)  # float32 seconds lose 0.06 s at a host clock of 10^6 s
@@ -262,7 +261,7 @@ class EpisodeHeader:
 
     @property
     def tactile_shape(self) -> tuple[int, ...]:
-        return self.tactile[TACTILE_SENSORS[0]][0]
+        return self.tactile[sensors.SENSORS[0]][0]
 
 
 class RawEpisode:
@@ -312,13 +311,13 @@ class RawEpisode:
                     )
 
     def check_sensors(self, tactile: dict) -> None:
-        if sorted(tactile) != sorted(TACTILE_SENSORS):
+        if sorted(tactile) != sorted(sensors.SENSORS):
             raise SchemaError(
-                f"episode {self.name!r}: τ data sets need the tactile sensors left and right",
+                f"episode {self.name!r}: τ data sets need the tactile sensors {list(sensors.SENSORS)}",
                 file=self.path / "meta.json",
                 key="tactile",
                 value=sorted(tactile),
-                expected=list(TACTILE_SENSORS),
+                expected=list(sensors.SENSORS),
             )
         shapes = {s: shape for s, (shape, _) in tactile.items()}
         if len(set(shapes.values())) > 1:
@@ -327,7 +326,7 @@ class RawEpisode:
                 file=self.path / "tactile",
                 key="tactile",
                 value=shapes,
-                expected="one (3, H, W) for every sensor",
+                expected=f"one ({sensors.NUM_CHANNELS}, H, W) for every sensor",
             )
 
     def timestamps(self, stream: str) -> np.ndarray:
@@ -386,13 +385,13 @@ class RawEpisode:
         stream = f"tactile/{sensor}"
         path = self.file(stream, ".npy")
         maps = NpyFrames(path, stream)
-        if len(maps.shape) != 4 or maps.shape[1] != TACTILE_CHANNELS or maps.dtype not in TACTILE_DTYPES:
+        if len(maps.shape) != 4 or maps.shape[1] != sensors.NUM_CHANNELS or maps.dtype not in TACTILE_DTYPES:
             raise SchemaError(
-                f"{self.where(stream)}: tactile maps must be float16/float32 (N, 3, H, W)",
+                f"{self.where(stream)}: tactile maps must be float16/float32 (N, {sensors.NUM_CHANNELS}, H, W)",
                 file=path,
                 key=stream,
                 value=f"{maps.dtype} {maps.shape}",
-                expected="float16/float32 (N, 3, H, W)",
+                expected=f"float16/float32 (N, {sensors.NUM_CHANNELS}, H, W)",
             )
         self.check_length(stream, path, len(maps))
         return maps.row_shape, str(maps.dtype)

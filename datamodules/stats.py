@@ -42,14 +42,10 @@ from datamodules.format.schema import (  # noqa: F401 (episode_stats: kept impor
     numeric_keys,
     stat_units,
 )
-from tau.sensors import (  # noqa: F401 (the two functions stay importable from here)
-    CHANNELS,
-    SHEAR_CHANNELS,
-    SHEAR_NORMS,
-    TACTILE_KEYS,
-    normalize_tactile,
-    tactile_change_norm,
-)
+from tau import sensors
+
+# the two functions stay importable from here
+from tau.sensors import normalize_tactile, tactile_change_norm  # noqa: F401
 
 NORM_KEYS = ("observation.state", "action")
 TAU_STATS_VERSION = 2  # 2: shared shear scale; c̄ moved to the DataModule (model resolution, train split)
@@ -180,18 +176,18 @@ class _TactileScales:
 
     def __init__(self, threshold: float) -> None:
         self.threshold = threshold
-        self.contact = [_LogHist() for _ in CHANNELS]
-        self.everything = [_LogHist() for _ in CHANNELS]
+        self.contact = [_LogHist() for _ in sensors.CHANNELS]
+        self.everything = [_LogHist() for _ in sensors.CHANNELS]
         self.shear_contact, self.shear_everything = _LogHist(), _LogHist()
 
     def add(self, maps: np.ndarray) -> None:  # (T, C, H, W)
         maps = maps.astype(np.float32, copy=False)
-        mask = maps[:, CHANNELS.index("normal")] > self.threshold  # (T, H, W)
+        mask = maps[:, sensors.CHANNELS.index("normal")] > self.threshold  # (T, H, W)
         some = slice(None, None, max(1, len(maps) // 8))
-        for c in range(len(CHANNELS)):
+        for c in range(len(sensors.CHANNELS)):
             self.contact[c].add(maps[:, c][mask])
             self.everything[c].add(maps[some, c])
-        magnitude = np.sqrt(np.square(maps[:, list(SHEAR_CHANNELS)]).sum(axis=1))  # (T, H, W)
+        magnitude = np.sqrt(np.square(maps[:, list(sensors.SHEAR_CHANNELS)]).sum(axis=1))  # (T, H, W)
         self.shear_contact.add(magnitude[mask])
         self.shear_everything.add(magnitude[some])
 
@@ -204,15 +200,15 @@ class _TactileScales:
         """(per-channel scales, scales with one shared shear scale, contact pixels)."""
         per = [self._scale(c, e, q) for c, e in zip(self.contact, self.everything)]
         shared = list(per)
-        for c in SHEAR_CHANNELS:
+        for c in sensors.SHEAR_CHANNELS:
             shared[c] = self._scale(self.shear_contact, self.shear_everything, q)
-        return per, shared, self.contact[CHANNELS.index("normal")].total
+        return per, shared, self.contact[sensors.CHANNELS.index("normal")].total
 
 
 def tactile_scales(tau_stats: Mapping, shear_norm: str, file: str | Path | None = None) -> list[float]:
     """The three scales a run divides the tactile channels by, for `shear_norm` (shared | per_channel)."""
-    if shear_norm not in SHEAR_NORMS:
-        raise ValueError(f"shear_norm={shear_norm!r}; expected one of {SHEAR_NORMS}")
+    if shear_norm not in sensors.SHEAR_NORMS:
+        raise ValueError(f"shear_norm={shear_norm!r}; expected one of {sensors.SHEAR_NORMS}")
     key = "tactile_scale_shared_shear" if shear_norm == "shared" else "tactile_scale"
     values = tau_stats.get(key)
     _check_scale_list(values, key, file)
@@ -225,7 +221,7 @@ def compute_stats(dataset, config: StatsConfig | None = None, progress: bool = F
     config = config or StatsConfig()
     features = dataset.features
     numeric = numeric_keys(features)
-    tactile = [k for k in TACTILE_KEYS if k in features]
+    tactile = [k for k in sensors.TACTILE_KEYS if k in features]
     moments = {k: _Moments() for k in numeric + dataset.video_keys}
     image_hist = {k: np.zeros((3, 256), dtype=np.int64) for k in dataset.video_keys}
     scales_acc = _TactileScales(config.contact_threshold)
@@ -298,7 +294,7 @@ def _tau_stats(dataset, config: StatsConfig, tactile: list[str], scales_acc: _Ta
         "num_frames": dataset.num_frames,
         "tactile_keys": tactile,
         "tactile_shape": list(dataset.features[tactile[0]]["shape"]) if tactile else None,
-        "tactile_channels": list(CHANNELS),
+        "tactile_channels": list(sensors.CHANNELS),
         "tactile_scale": per,
         "tactile_scale_shared_shear": shared,
         "tactile_scale_method": f"{q} over contact pixels (normal > contact_threshold), pooled over the sensors: "
@@ -376,13 +372,13 @@ def _action_chunks(dataset, episodes, horizon, mask, state_key, action_key):
 
 # ----------------------------------------------------------------------------- validation on load
 def _check_scale_list(values, key: str, file) -> None:
-    if values is None or len(values) != len(CHANNELS):
+    if values is None or len(values) != len(sensors.CHANNELS):
         raise StatsMismatchError(
             "tactile scales must hold one scale per channel",
             file=file,
             key=key,
             value=values,
-            expected=list(CHANNELS),
+            expected=list(sensors.CHANNELS),
         )
     bad = [v for v in values if v is None or not np.isfinite(float(v)) or float(v) <= 0]
     if bad:
@@ -436,7 +432,7 @@ def check_tau_stats(
     hint = "recompute with `python -m datamodules.stats ROOT`"
     if tau is None:
         raise StatsMismatchError(f"tau_stats.json missing ({hint})", file=file)
-    shape = list(features[TACTILE_KEYS[0]]["shape"])
+    shape = list(features[sensors.TACTILE_KEYS[0]]["shape"])
     if list(tau.get("tactile_shape") or []) != shape:
         raise StatsMismatchError(
             "tau_stats tactile_shape does not match the data",

@@ -14,6 +14,7 @@ import numpy as np
 
 from datamodules.format import DatasetWriter, WriterConfig, tau_features
 from datamodules.stats import StatsMetaWriter
+from tau import sensors
 
 TINY_TASKS = ("insert the plug into the socket", "press the stamp")
 
@@ -27,7 +28,8 @@ def tiny_action(ep: int, t: int) -> np.ndarray:
 
 
 def tiny_tactile(ep: int, t: int, side: int, shape: tuple[int, int, int]) -> np.ndarray:
-    """A contact blob that grows with t; shear signed around the blob centre. (3, H, W) float16."""
+    """A contact blob that grows with t (its centre moves with the sensor's index `side`); shear signed
+    around the blob centre. (3, H, W) float16 [normal, shear_x, shear_y]."""
     _, h, w = shape
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     cy, cx = h / 2 + side, w / 2 + ep % 3
@@ -69,8 +71,7 @@ def write_tiny_dataset(
     for ep, length in enumerate(lengths):
         for t in range(length):
             frame = {f"observation.images.{c}": tiny_image(ep, t, i, image_hw) for i, c in enumerate(cameras)}
-            frame["observation.tactile.left"] = tiny_tactile(ep, t, 0, tactile_shape)
-            frame["observation.tactile.right"] = tiny_tactile(ep, t, 1, tactile_shape)
+            frame.update({key: tiny_tactile(ep, t, i, tactile_shape) for i, key in enumerate(sensors.TACTILE_KEYS)})
             frame["observation.state"] = tiny_state(ep, t)
             frame["action"] = tiny_action(ep, t)
             frame["stage"] = t * 3 // length

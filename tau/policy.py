@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tau import sensors
 from tau.models.base import BaseModel, NonFiniteError, check_batch
 from tau.models.checkpoint import (
     CONFIG,
@@ -31,7 +32,6 @@ from tau.models.checkpoint import (
     read_lightning_checkpoint,
 )
 from tau.processor import Processor
-from tau.sensors import SENSORS
 
 OBSERVATION_KEYS = ("images", "image_masks", "state", "task", "tactile")
 
@@ -85,10 +85,12 @@ class TauPolicy:
         """Between episodes. The policy is stateless (no observation history); kept for the interface."""
 
     def _tactile(self, tactile: dict) -> torch.Tensor:
-        missing = [s for s in SENSORS if s not in tactile]
+        missing = [s for s in sensors.SENSORS if s not in tactile]
         if missing:
-            raise KeyError(f"obs['tactile'] lacks sensor(s) {missing}; expected {SENSORS}")
-        maps = np.stack([_finite(f"obs['tactile'][{s!r}]", np.asarray(tactile[s], dtype=np.float32)) for s in SENSORS])
+            raise KeyError(f"obs['tactile'] lacks sensor(s) {missing}; expected {sensors.SENSORS}")
+        maps = np.stack(
+            [_finite(f"obs['tactile'][{s!r}]", np.asarray(tactile[s], dtype=np.float32)) for s in sensors.SENSORS]
+        )
         return self.processor.tactile(maps)[None].to(self.device)  # (1, S, C, Rt, Rt)
 
     def batch(self, obs: dict) -> dict:

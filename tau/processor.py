@@ -33,7 +33,8 @@ import torch
 
 from datamodules.stats import NORM_KEYS, Normalizer
 from datamodules.transforms import resize_with_pad, to_signed, uint8_to_float
-from tau.sensors import NUM_CHANNELS, check_scales, normalize_tactile
+from tau import sensors
+from tau.sensors import check_scales, normalize_tactile
 
 STATE_KEY, ACTION_KEY = NORM_KEYS
 ACTION_MODES = ("absolute", "delta")
@@ -60,6 +61,8 @@ class Processor:
     action_mode: "absolute" | "delta". delta_dims: per action dim, True = relative to the state
         (required for delta, e.g. 7 x True + gripper False).
     shear_norm: the shear normalization that gave tactile_scale (a record; "shared" | "per_channel").
+    tactile_sensors, tactile_channels: the sensor spec the maps follow (`tau.sensors` when built); a
+        processor of another spec (a checkpoint trained with another sensor set) is refused.
     """
 
     image_size: int
@@ -69,6 +72,8 @@ class Processor:
     action_mode: str = "absolute"
     delta_dims: list[bool] | None = None
     shear_norm: str = "shared"
+    tactile_sensors: list[str] = field(default_factory=lambda: list(sensors.SENSORS))
+    tactile_channels: list[str] = field(default_factory=lambda: list(sensors.CHANNELS))
     version: int = PROCESSOR_VERSION
     normalizer: Normalizer = field(init=False, repr=False, compare=False)
 
@@ -81,6 +86,13 @@ class Processor:
             self.tactile_scale = check_scales(self.tactile_scale, "processor.tactile_scale")
         except (TypeError, ValueError) as err:
             raise ProcessorError(str(err)) from err
+        spec = {"tactile_sensors": list(sensors.SENSORS), "tactile_channels": list(sensors.CHANNELS)}
+        for name, expected in spec.items():
+            if list(getattr(self, name)) != expected:
+                raise ProcessorError(
+                    f"processor.{name}={getattr(self, name)}: the maps follow another sensor spec than "
+                    f"tau.sensors ({expected}); use the spec it was trained with (README 'Extending τ')"
+                )
         if self.action_mode not in ACTION_MODES:
             raise ProcessorError(f"processor.action_mode={self.action_mode!r}: expected one of {ACTION_MODES}")
         try:
@@ -153,8 +165,8 @@ class Processor:
     def normalize_tactile(self, maps: np.ndarray | torch.Tensor) -> torch.Tensor:
         """Raw (..., C, h, w) -> (..., C, h, w) divided by the channel scales (the first step of `tactile`)."""
         maps = _finite_tensor("tactile", maps)
-        if maps.ndim < 3 or maps.shape[-3] != NUM_CHANNELS:
-            raise ProcessorError(f"tactile maps must be (..., {NUM_CHANNELS}, H, W); got {tuple(maps.shape)}")
+        if maps.ndim < 3 or maps.shape[-3] != sensors.NUM_CHANNELS:
+            raise ProcessorError(f"tactile maps must be (..., {sensors.NUM_CHANNELS}, H, W); got {tuple(maps.shape)}")
         return normalize_tactile(maps, self.tactile_scale)
 
     def resize_tactile(self, maps: torch.Tensor) -> torch.Tensor:

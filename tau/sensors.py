@@ -6,7 +6,10 @@ separately normalized single-channel normal and two-channel shear maps" (paper S
 their feature keys, reads them here: the data format (`observation.tactile.<name>`), the
 statistics, the processor, the tactile module (Eq. 1: one shared encoder applied per sensor) and
 the predictive branch (Eq. 8: the mean over sensors). A sensor set of another size or channel
-layout is a change of `SENSORS` / `CHANNELS`.
+layout is a change of `SENSORS` / `CHANNELS`: every user reads `tau.sensors.<NAME>` when it runs
+(never a copy made at import), and `_derive` sets the counts, channel groups and feature keys from
+the two. `sensor_spec(...)` swaps the spec for a block (tests, one-off runs). Recipe: README
+"Extending τ"; demonstrated by `tests/tau/test_extend_sensor.py`.
 
 Beside the spec, the two functions every user of the maps shares:
 - `normalize_tactile(maps, scales)`: each channel divided by its scale (no shift: 0 = no contact
@@ -17,21 +20,53 @@ Beside the spec, the two functions every user of the maps shares:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import numpy as np
 
 SENSORS: tuple[str, ...] = ("left", "right")  # T_L, T_R (paper Sec. 3.1)
 CHANNELS: tuple[str, ...] = ("normal", "shear_x", "shear_y")
-NUM_SENSORS = len(SENSORS)
-NUM_CHANNELS = len(CHANNELS)
-NORMAL_CHANNELS: tuple[int, ...] = (CHANNELS.index("normal"),)
-SHEAR_CHANNELS: tuple[int, ...] = (CHANNELS.index("shear_x"), CHANNELS.index("shear_y"))
 FEATURE_PREFIX = "observation.tactile."
-TACTILE_KEYS: tuple[str, ...] = tuple(FEATURE_PREFIX + name for name in SENSORS)
-# How the two shear channels are scaled: "shared" = one scale for the 2-channel shear map (keeps the
+# How the shear channels are scaled: "shared" = one scale for the 2-channel shear map (keeps the
 # shear direction), "per_channel" = each its own (datamodules.stats; README "Interpretations").
 SHEAR_NORMS = ("shared", "per_channel")
+
+
+# Set by `_derive` from SENSORS / CHANNELS, never by hand: NUM_SENSORS, NUM_CHANNELS,
+# NORMAL_CHANNELS, SHEAR_CHANNELS, TACTILE_KEYS.
+def _derive(sensors: Sequence[str], channels: Sequence[str]) -> None:
+    """Sets SENSORS, CHANNELS and every name derived from them; a ValueError for a spec no user can read."""
+    global SENSORS, CHANNELS, NUM_SENSORS, NUM_CHANNELS, NORMAL_CHANNELS, SHEAR_CHANNELS, TACTILE_KEYS
+    sensors, channels = tuple(str(s) for s in sensors), tuple(str(c) for c in channels)
+    if not sensors or len(set(sensors)) != len(sensors) or not all(s.isidentifier() for s in sensors):
+        raise ValueError(f"tau.sensors.SENSORS={sensors}: expected distinct, non-empty identifiers")
+    if len(set(channels)) != len(channels) or "normal" not in channels:
+        raise ValueError(f"tau.sensors.CHANNELS={channels}: expected distinct names, one of them 'normal'")
+    SENSORS, CHANNELS = sensors, channels
+    NUM_SENSORS, NUM_CHANNELS = len(sensors), len(channels)
+    NORMAL_CHANNELS = (channels.index("normal"),)  # the contact mask of the statistics
+    SHEAR_CHANNELS = tuple(i for i, c in enumerate(channels) if c.startswith("shear"))  # one map for shear_norm=shared
+    TACTILE_KEYS = tuple(FEATURE_PREFIX + s for s in sensors)  # `observation.tactile.<sensor>`, in SENSORS order
+
+
+_derive(SENSORS, CHANNELS)
+
+
+@contextmanager
+def sensor_spec(sensors: Sequence[str] | None = None, channels: Sequence[str] | None = None) -> Iterator[None]:
+    """Within the block, the spec is `sensors` / `channels` (None keeps the current one); restored after.
+
+    For tests and one-off experiments: a sensor set that stays is an edit of SENSORS / CHANNELS
+    above. Both work because every user reads `tau.sensors.<NAME>` when it runs, not at import.
+    A model built or a data set written inside the block has its sensors' shapes; use it inside.
+    """
+    saved = (SENSORS, CHANNELS)
+    _derive(saved[0] if sensors is None else sensors, saved[1] if channels is None else channels)
+    try:
+        yield
+    finally:
+        _derive(*saved)
 
 
 def feature_key(sensor: str) -> str:

@@ -50,8 +50,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from tau import sensors
 from tau.backbone import run_vision_tower
-from tau.sensors import NUM_SENSORS, tactile_change_norm
+from tau.sensors import tactile_change_norm
 
 VIEWS = {"wrist": ("wrist",), "front": ("front",), "dual": ("front", "wrist")}
 TARGET_ENCODERS = ("frozen", "online")
@@ -233,7 +234,7 @@ class PredictiveBranch(nn.Module):
             else None
         )
         per_sensor = vlm_width if cfg.fusion == "pool_concat" else tactile_tokens_per_sensor * vlm_width
-        tactile_in = NUM_SENSORS * per_sensor
+        tactile_in = sensors.NUM_SENSORS * per_sensor
         action_in = cfg.num_action_tokens * vlm_width if use_action_tokens else 0
         self.predictor = Predictor(
             tactile_in + action_in,
@@ -254,7 +255,8 @@ class PredictiveBranch(nn.Module):
         """Z_touch (B, 2*N, W) [+ actions (B, H, A)] -> predictor input (B, in_dim)."""
         b = tactile_tokens.shape[0]
         if self.cfg.fusion == "pool_concat":
-            tac = tactile_tokens.unflatten(1, (NUM_SENSORS, -1)).mean(dim=2).flatten(1)  # (B, S*W): per-sensor mean
+            per_sensor = tactile_tokens.unflatten(1, (sensors.NUM_SENSORS, -1))  # (B, S, N, W)
+            tac = per_sensor.mean(dim=2).flatten(1)  # (B, S*W): per-sensor mean
         else:
             tac = tactile_tokens.flatten(1)  # (B, 2*N*W)
         if self.action_encoder is None:

@@ -22,10 +22,11 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from tau import sensors
 from tau.backbone import run_vision_tower
-from tau.sensors import CHANNELS, NUM_CHANNELS, NUM_SENSORS, SENSORS
 
 TOKEN_POOLING = ("none", "mean")
+VISION_CHANNELS = 3  # E_tou copies the RGB vision tower (paper: "initialized from the π0.5 vision encoder")
 
 
 @dataclass
@@ -61,20 +62,26 @@ class TactileModule(nn.Module):
 
     def __init__(self, cfg: TactileConfig, vision_tower: nn.Module, vision_width: int, vlm_width: int) -> None:
         super().__init__()
+        if sensors.NUM_CHANNELS != VISION_CHANNELS:
+            raise ValueError(
+                f"tau.sensors.CHANNELS={list(sensors.CHANNELS)}: E_tou is a copy of the RGB vision tower, which "
+                f"takes {VISION_CHANNELS} input channels; another channel count needs an input adapter (not built)"
+            )
         self.cfg = cfg
         self.touch_encoder = TouchEncoder(vision_tower)
         self.tactile_adapter = nn.Linear(vision_width, vlm_width)  # A_tou, Eq. 2
 
     def forward(self, tactile: torch.Tensor) -> torch.Tensor:
         """tactile (B, 2, 3, R, R) [left, right] -> Z_touch (B, S*N, W_vlm) (or (B, 2, W_vlm) pooled)."""
-        if tactile.ndim != 5 or tactile.shape[1] != NUM_SENSORS or tactile.shape[2] != NUM_CHANNELS:
+        s, c = sensors.NUM_SENSORS, sensors.NUM_CHANNELS
+        if tactile.ndim != 5 or tactile.shape[1] != s or tactile.shape[2] != c:
             raise ValueError(
-                f"tactile must be (B, {NUM_SENSORS}, {NUM_CHANNELS}, R, R) = {list(SENSORS)} x {list(CHANNELS)}; "
+                f"tactile must be (B, {s}, {c}, R, R) = {list(sensors.SENSORS)} x {list(sensors.CHANNELS)}; "
                 f"got {tuple(tactile.shape)}"
             )
         b = tactile.shape[0]
         feats = self.touch_encoder(tactile.flatten(0, 1))  # (B*2, N, W_vis): one shared encoder for L and R
-        feats = feats.unflatten(0, (b, NUM_SENSORS))  # (B, 2, N, W_vis)
+        feats = feats.unflatten(0, (b, s))  # (B, S, N, W_vis)
         if self.cfg.token_pooling == "mean":
             feats = feats.mean(dim=2, keepdim=True)  # (B, 2, 1, W_vis)
         z_touch = feats.flatten(1, 2)  # (B, 2*N, W_vis): [E(T_L); E(T_R)], Eq. 1

@@ -26,14 +26,12 @@ from datamodules.format.schema import (
     video_feature,
 )
 from datamodules.format.writer import DatasetWriter, WriterConfig, check_replaceable, why_not_replaceable
-from tau.sensors import TACTILE_KEYS
 
 __all__ = [
     "CODEBASE_VERSION",
     "DATA_PATH",
     "DEFAULT_FEATURES",
     "EPISODES_PATH",
-    "TACTILE_KEYS",
     "VIDEO_PATH",
     "DatasetWriter",
     "EpisodeInfo",

@@ -13,7 +13,7 @@ import numpy as np
 
 from datamodules.errors import MissingStreamError, SchemaError
 from datamodules.video import VideoConfig
-from tau.sensors import CHANNELS, NUM_CHANNELS, TACTILE_KEYS
+from tau import sensors
 
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -69,19 +69,19 @@ def tau_features(
     for name, (h, w) in (depth or {}).items():
         features[f"observation.depth.{name}"] = {"dtype": "uint16", "shape": [h, w], "names": ["height", "width"]}
     if tactile_shape is not None:
-        if len(tactile_shape) != 3 or tactile_shape[0] != NUM_CHANNELS:
+        if len(tactile_shape) != 3 or tactile_shape[0] != sensors.NUM_CHANNELS:
             raise SchemaError(
-                f"tactile_shape must be (C, H, W) with C = {list(CHANNELS)}",
+                f"tactile_shape must be (C, H, W) with C = {list(sensors.CHANNELS)}",
                 key="tactile_shape",
                 value=tuple(tactile_shape),
-                expected=f"({NUM_CHANNELS}, H, W)",
+                expected=f"({sensors.NUM_CHANNELS}, H, W)",
             )
-        for key in TACTILE_KEYS:
+        for key in sensors.TACTILE_KEYS:
             features[key] = {
                 "dtype": "float16",
                 "shape": list(tactile_shape),
                 "names": ["channels", "height", "width"],
-                "info": {"channels": list(CHANNELS)},
+                "info": {"channels": list(sensors.CHANNELS)},
             }
     features["observation.state"] = {"dtype": "float32", "shape": [state_dim], "names": None}
     features["action"] = {"dtype": "float32", "shape": [action_dim], "names": None}

@@ -32,7 +32,8 @@ import numpy as np
 import torch
 
 from datamodules.datamodule import ACTION_KEY, STATE_KEY
-from tau.policy import SENSORS, TauPolicy, load_policy
+from tau import sensors
+from tau.policy import TauPolicy, load_policy
 
 OBS_KEYS = ("images", "tactile", "state", "prompt", "noise_seed")
 MAX_PROMPT_CHARS = 2000
@@ -110,7 +111,7 @@ class InferencePolicy:
         model = policy.model
         self.spec = ObservationSpec(
             cameras=tuple(policy.cameras),
-            sensors=SENSORS if policy.uses_tactile else (),
+            sensors=sensors.SENSORS if policy.uses_tactile else (),
             state_dim=policy.normalizer.dim(STATE_KEY),
             action_horizon=model.action_horizon,
             action_dim=policy.normalizer.dim(ACTION_KEY),

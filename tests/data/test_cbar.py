@@ -9,7 +9,8 @@ import torch
 from datamodules.datamodule import TacAuraDataModule
 from datamodules.errors import DataError
 from datamodules.format import LeRobotDataset
-from tau.sensors import TACTILE_KEYS, normalize_tactile, tactile_change_norm
+from tau import sensors
+from tau.sensors import normalize_tactile, tactile_change_norm
 from tau.ssl import ssl_weights
 
 OFFSETS = [1, 3]
@@ -44,8 +45,8 @@ def test_cbar_matches_brute_force_on_the_model_maps(tiny_root):
     for k, d in enumerate(OFFSETS):
         changes = []
         for ep in dm.train_episodes:
-            data = reader.episode_frames(ep, TACTILE_KEYS)
-            for key in TACTILE_KEYS:
+            data = reader.episode_frames(ep, sensors.TACTILE_KEYS)
+            for key in sensors.TACTILE_KEYS:
                 maps = p.tactile(data[key].astype(np.float32))  # (T, C, 24, 24)
                 changes += tactile_change_norm(maps[d:], maps[:-d]).tolist()
         assert dm.cbar()[k] == pytest.approx(np.mean(changes), rel=1e-5)
@@ -76,8 +77,8 @@ def test_cbar_on_native_maps_would_bias_the_ratio(tiny_root):
     for d in OFFSETS:
         changes = []
         for ep in dm.train_episodes:
-            data = reader.episode_frames(ep, TACTILE_KEYS)
-            for key in TACTILE_KEYS:
+            data = reader.episode_frames(ep, sensors.TACTILE_KEYS)
+            for key in sensors.TACTILE_KEYS:
                 maps = normalize_tactile(data[key].astype(np.float32), scale)
                 changes += tactile_change_norm(maps[d:], maps[:-d]).tolist()
         native.append(float(np.mean(changes)))

@@ -12,8 +12,8 @@ import torch
 from datamodules.datamodule import TacAuraDataModule
 from datamodules.format import LeRobotDataset
 from datamodules.testing import tiny_action, tiny_image, tiny_state, tiny_tactile
+from tau import sensors
 from tau.processor import Processor, ProcessorError
-from tau.sensors import SHEAR_CHANNELS
 
 SHAPE = (3, 8, 10)
 
@@ -123,7 +123,7 @@ def test_shared_shear_scale_keeps_the_shear_direction(tiny_root):
     assert per.processor.tactile_scale == pytest.approx(tau["tactile_scale"])
     for dm in (shared, per):  # what a run reports (and a checkpoint carries) is what it applies
         assert dm.tau_stats["tactile_scale"] == dm.processor.tactile_scale
-    sx, sy = SHEAR_CHANNELS
+    sx, sy = sensors.SHEAR_CHANNELS
     assert shared.processor.tactile_scale[sx] == shared.processor.tactile_scale[sy]
     maps = np.stack([tiny_tactile(1, 6, s, SHAPE) for s in (0, 1)]).astype(np.float32)
     raw_angle = np.arctan2(maps[:, sy], maps[:, sx])

@@ -8,9 +8,10 @@ from safetensors.torch import save_file
 from datamodules.stats import Normalizer
 from tau.backbone import SIZES
 from tau.models.forceflow import ForceFlowConfig
-from tau.models.forceflow.modeling import SUMMARY_DIM
-from tau.models.forcevla.pseudo_wrench import pseudo_wrench
+from tau.models.forcevla.pseudo_wrench import WRENCH_DIM, pseudo_wrench
 from tests.models.conftest import MINMAX, STATS, build, count, noise_time
+
+SUMMARY_DIM = 2 * WRENCH_DIM  # the pseudo-wrench of both sensors (12)
 
 
 def test_loss_decreases_on_a_fixed_batch_and_sampling_shapes(batch):

@@ -97,6 +97,8 @@ def test_a_toy_task_is_collected_and_evaluated_through_the_registry(tmp_path):
         assert ds.num_episodes == 1 and "lift the orange block" in str(ds.tasks)
         log = json.loads((root / "meta" / "tau_sim.json").read_text())
         assert log["episodes"][0]["task"] == "lift_block" and log["failed_seeds"]["lift_block"] == []
+        stage = ds.episode_frames(0, ["stage"])["stage"].astype(int).ravel()  # the toy's stages, latched in order
+        assert stage[0] == 0 and stage[-1] == 3 and (np.diff(stage) >= 0).all()
 
         common = dict(tasks="lift_block", trials=1, workers=0, videos=0, out=str(tmp_path / "eval"))
         expert = evaluate(EvalConfig(policy="expert", **common))

@@ -43,14 +43,14 @@ from safetensors.torch import load_file
 from torch import nn
 
 from datamodules.datamodule import ACTION_KEY, STATE_KEY
+from tau import sensors
 from tau.backbone.flow import euler_times, sample_time
 from tau.models.base import BaseModel
 from tau.models.forceflow.configuration import ForceFlowConfig
 from tau.models.forcevla import vla_ops
-from tau.models.forcevla.modeling import NUM_SENSORS, check_tactile
+from tau.models.forcevla.modeling import check_tactile
 from tau.models.forcevla.pseudo_wrench import WRENCH_DIM, pseudo_wrench
 
-SUMMARY_DIM = NUM_SENSORS * WRENCH_DIM  # 12: the pseudo-wrench of both sensors
 TIME_SCALE = 1000.0  # DiT embeds integer-like timesteps; t in [0, 1] is scaled to [0, 1000]
 TIME_FREQ_DIM = 256  # DiT TimestepEmbedder frequency_embedding_size
 IMAGENET_MEAN, IMAGENET_STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)  # timm resnet18 default_cfg
@@ -161,7 +161,8 @@ class ForceFlowModel(BaseModel):
         self.summary_steps = (
             self._summary_steps(cfg.summary_offsets, self.action_horizon) if cfg.predict_summary else []
         )
-        self.x_dim = self.action_dim + (SUMMARY_DIM if cfg.predict_summary else 0)
+        self.summary_dim = sensors.NUM_SENSORS * WRENCH_DIM  # 12: the pseudo-wrench of both sensors
+        self.x_dim = self.action_dim + (self.summary_dim if cfg.predict_summary else 0)
         w = cfg.d_model
         self.image_encoders = nn.ModuleList(
             ImageEncoder(cfg.image_encoder, cfg.image_feature_dim, cfg.image_weights) for _ in cfg.cameras
@@ -174,7 +175,7 @@ class ForceFlowModel(BaseModel):
             nn.Linear(cfg.state_feature_dim, cfg.state_feature_dim),
         )
         self.tactile_mlp = nn.Sequential(
-            nn.Linear(cfg.tactile_history * SUMMARY_DIM, cfg.tactile_feature_dim),
+            nn.Linear(cfg.tactile_history * self.summary_dim, cfg.tactile_feature_dim),
             nn.Mish(),
             nn.Linear(cfg.tactile_feature_dim, cfg.tactile_feature_dim),
         )
@@ -333,8 +334,8 @@ class ForceFlowModel(BaseModel):
                 f"{self.config.summary_offsets}; got {tuple(future.shape)}"
             )
         b = x.shape[0]
-        summary = x.new_zeros(b, self.action_horizon, SUMMARY_DIM)
-        summary_mask = x.new_zeros(b, self.action_horizon, SUMMARY_DIM)
+        summary = x.new_zeros(b, self.action_horizon, self.summary_dim)
+        summary_mask = x.new_zeros(b, self.action_horizon, self.summary_dim)
         wrench = pseudo_wrench(future, self.config.torsion_about).flatten(2).to(x.dtype)  # (B, K, 12)
         summary[:, self.summary_steps] = wrench
         summary_mask[:, self.summary_steps] = (~batch["future_is_pad"])[..., None].to(x.dtype).expand_as(wrench)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, field
 
+from tau import sensors
 from tau.models.forcevla.pseudo_wrench import TORSION_ABOUT
 from tau.models.pi05 import Pi05ModelConfig
 
@@ -100,4 +101,5 @@ class ForceVLAConfig(Pi05ModelConfig):
 
     @property
     def num_tactile_tokens(self) -> int:
-        return 1 if self.tactile_encoder == "pseudo_wrench" and self.wrench_tokens == "joint" else 2
+        joint = self.tactile_encoder == "pseudo_wrench" and self.wrench_tokens == "joint"
+        return 1 if joint else sensors.NUM_SENSORS  # else one token per sensor

@@ -25,6 +25,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from tau import sensors
 from tau.backbone.attention import make_attention_mask, position_ids_from_pad, suffix_attention_mask
 from tau.backbone.flow import flow_matching_loss, make_noisy_actions
 from tau.models.forcevla import vla_ops
@@ -33,13 +34,13 @@ from tau.models.forcevla.moe import LIMoEBlock
 from tau.models.forcevla.pseudo_wrench import WRENCH_DIM, pseudo_wrench
 from tau.models.pi05 import Pi05
 
-NUM_SENSORS = 2  # left, right
-
 
 def check_tactile(tactile: torch.Tensor) -> None:
-    if tactile.ndim != 5 or tactile.shape[1] != NUM_SENSORS or tactile.shape[2] != 3:
+    s, c = sensors.NUM_SENSORS, sensors.NUM_CHANNELS
+    if tactile.ndim != 5 or tactile.shape[1] != s or tactile.shape[2] != c:
         raise ValueError(
-            f"tactile must be (B, 2, 3, R, R) = [left, right] x [normal, shear_x, shear_y]; got {tuple(tactile.shape)}"
+            f"tactile must be (B, {s}, {c}, R, R) = {list(sensors.SENSORS)} x {list(sensors.CHANNELS)}; "
+            f"got {tuple(tactile.shape)}"
         )
 
 
@@ -48,7 +49,7 @@ class TactileCNN(nn.Module):
 
     def __init__(self, channels: list[int], out_dim: int) -> None:
         super().__init__()
-        layers, c_in = [], 3
+        layers, c_in = [], sensors.NUM_CHANNELS
         for i, c in enumerate(channels):
             k = 5 if i == 0 else 3
             layers += [nn.Conv2d(c_in, c, k, stride=2, padding=k // 2), nn.GELU()]
@@ -68,11 +69,11 @@ class ForceTokens(nn.Module):
         super().__init__()
         self.config = cfg
         if cfg.tactile_encoder == "cnn":
-            self.tactile_cnn = nn.ModuleList(TactileCNN(cfg.cnn_channels, width) for _ in range(NUM_SENSORS))
+            self.tactile_cnn = nn.ModuleList(TactileCNN(cfg.cnn_channels, width) for _ in range(sensors.NUM_SENSORS))
         elif cfg.wrench_tokens == "joint":
-            self.force_in_proj = nn.Linear(NUM_SENSORS * WRENCH_DIM, width)  # upstream: Linear(6 -> W_vlm)
+            self.force_in_proj = nn.Linear(sensors.NUM_SENSORS * WRENCH_DIM, width)  # upstream: Linear(6 -> W_vlm)
         else:
-            self.force_in_proj = nn.ModuleList(nn.Linear(WRENCH_DIM, width) for _ in range(NUM_SENSORS))
+            self.force_in_proj = nn.ModuleList(nn.Linear(WRENCH_DIM, width) for _ in range(sensors.NUM_SENSORS))
 
     def forward(self, tactile: torch.Tensor) -> torch.Tensor:
         """tactile (B, 2, 3, R, R) -> tokens (B, T, W_vlm), T = cfg.num_tactile_tokens."""

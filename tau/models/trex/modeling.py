@@ -43,11 +43,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from tau import sensors
 from tau.backbone.attention import make_attention_mask, position_ids_from_pad, suffix_attention_mask
 from tau.backbone.flow import euler_times, flow_matching_loss, make_noisy_actions
 from tau.backbone.gemma import GemmaExpertWrapper
 from tau.models.forcevla import vla_ops
-from tau.models.forcevla.modeling import NUM_SENSORS, check_tactile
+from tau.models.forcevla.modeling import check_tactile
 from tau.models.forcevla.pseudo_wrench import WRENCH_DIM, pseudo_wrench
 from tau.models.pi05 import Pi05
 from tau.models.trex.configuration import TRexConfig
@@ -120,7 +121,7 @@ class TactileTokenizer(nn.Module):
             self.normal_encoder(fingers[:, :1])[:, None],  # (B*2, 1, W)
             self.shear_encoder(fingers[:, 1:])[:, None],  # (B*2, 1, W)
         ]
-        return torch.cat(tokens, dim=1).unflatten(0, (b, NUM_SENSORS)).flatten(1, 2)  # (B, 2*(K+3), W)
+        return torch.cat(tokens, dim=1).unflatten(0, (b, sensors.NUM_SENSORS)).flatten(1, 2)  # (B, 2*(K+3), W)
 
 
 def _block_masks(n: int, b: int, device) -> tuple[torch.Tensor, torch.Tensor]:

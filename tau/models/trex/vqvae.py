@@ -152,9 +152,10 @@ def load_vqvae(path: str | Path) -> TactileVQVAE:
 
 def dataset_windows(root: str | Path, window: int, image_size: int, torsion_about: str = "cop") -> torch.Tensor:
     """(N, window, 6) pseudo-wrench windows of every episode and both sensors of a τ data set."""
-    from datamodules.format import TACTILE_KEYS, LeRobotDataset
+    from datamodules.format import LeRobotDataset
     from datamodules.stats import normalize_tactile
     from datamodules.transforms import resize_with_pad
+    from tau import sensors
     from tau.models.forcevla.pseudo_wrench import pseudo_wrench
 
     ds = LeRobotDataset(root)
@@ -163,8 +164,8 @@ def dataset_windows(root: str | Path, window: int, image_size: int, torsion_abou
     scale = ds.tau_stats["tactile_scale"]
     out = []
     for ep in range(ds.num_episodes):
-        frames = ds.episode_frames(ep, list(TACTILE_KEYS))
-        for key in TACTILE_KEYS:
+        frames = ds.episode_frames(ep, list(sensors.TACTILE_KEYS))
+        for key in sensors.TACTILE_KEYS:
             raw = torch.from_numpy(np.array(frames[key], dtype=np.float32))  # (T, 3, H, W), a writable copy
             maps = resize_with_pad(normalize_tactile(raw, scale), image_size)  # (T, 3, R, R)
             wrench = pseudo_wrench(maps, torsion_about)  # (T, 6)
