@@ -75,12 +75,10 @@ def test_a_third_sensor_flows_from_the_data_set_through_tau(tmp_path):
 
 
 def test_a_spec_no_user_can_read_is_refused_and_the_old_one_kept():
-    with pytest.raises(ValueError, match="distinct"):
-        with sensors.sensor_spec(sensors=("left", "left")):
-            pass
-    with pytest.raises(ValueError, match="'normal'"):
-        with sensors.sensor_spec(channels=("pressure",)):
-            pass
+    with pytest.raises(ValueError, match="distinct"), sensors.sensor_spec(sensors=("left", "left")):
+        pass
+    with pytest.raises(ValueError, match="'normal'"), sensors.sensor_spec(channels=("pressure",)):
+        pass
     with sensors.sensor_spec(channels=("normal", "shear_x", "shear_y", "temperature")):
         assert sensors.SHEAR_CHANNELS == (1, 2) and sensors.NUM_CHANNELS == 4
         with pytest.raises(ValueError, match="3 input channels"):  # E_tou is a copy of the RGB tower
