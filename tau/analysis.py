@@ -194,7 +194,8 @@ def ssl_weights(checkpoint: str | Path, offsets=(3, 6, 9), max_episodes: int = 4
     import numpy as np
     import torch
 
-    from datamodules.format import TACTILE_KEYS, LeRobotDataset
+    from datamodules.format import LeRobotDataset
+    from tau import sensors
     from tau.processor import Processor
     from tau.ssl import SSLConfig
     from tau.ssl import ssl_weights as weights
@@ -214,8 +215,10 @@ def ssl_weights(checkpoint: str | Path, offsets=(3, 6, 9), max_episodes: int = 4
     cfg = SSLConfig()
     rows = []
     for ep in range(min(max_episodes, reader.num_episodes)):
-        arrays = reader.episode_frames(ep, list(TACTILE_KEYS))
-        maps = processor.tactile(np.stack([arrays[k] for k in TACTILE_KEYS], 1).astype(np.float32))  # (T, S, C, Rt, Rt)
+        arrays = reader.episode_frames(ep, list(sensors.TACTILE_KEYS))
+        maps = processor.tactile(
+            np.stack([arrays[k] for k in sensors.TACTILE_KEYS], 1).astype(np.float32)
+        )  # (T, S, C, Rt, Rt)
         task = reader.episodes[ep].task
         for d in offsets:
             if len(maps) <= d:
