@@ -131,6 +131,12 @@ LADDER = Study(
             "3: the same, delta joint actions",
             ("model=privileged", "data.action_mode=delta"),
         ),
+        Row(
+            "privileged_9k",
+            "3/6: the privileged head, 9,000 steps",
+            ("model=privileged", "trainer.max_steps=9000"),
+            eval_steps=(6000,),
+        ),
         Row("pi05_64px", "4: π0.5 (vision), 64 px", ("ablation=no_tactile", "backbone.image_size=64")),
         Row("pi05_96px", "4: π0.5 (vision), 96 px (the recipe)", ("ablation=no_tactile",), eval_steps=(1000, 2000)),
         Row("pi05_128px", "4: π0.5 (vision), 128 px", ("ablation=no_tactile", "backbone.image_size=128")),
