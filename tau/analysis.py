@@ -162,8 +162,9 @@ def plot_stage_bars(table: dict, variant: str | None = None):
             ax.set_title(name + ("" if len(variants) == 1 else f" — {var}"), fontsize=9)
             if j == 0:
                 ax.set_ylabel("success (%)")
-    axes[0][-1].legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.06 * ((len(rows) + 1) // 2) / len(variants)))
+    fig.legend(handles, labels, fontsize=7, loc="upper center", ncol=min(2, len(rows)), frameon=False)  # above the bars
     return fig
 
 
