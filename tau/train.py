@@ -193,15 +193,17 @@ def build_module(cfg: DictConfig, checked: dict, dm):
 
 
 def training_memory_estimate(model, batch_size: int):
-    """Parameters, gradients, AdamW state and backbone activations (tau/backbone/memory.py); None without a backbone."""
+    """Parameters, gradients, AdamW state and backbone activations (tau/backbone/memory.py); None without a
+    backbone or without images (e.g. the analysis model `model=privileged`: the trace needs an image)."""
+    from tau import sensors
     from tau.backbone import Pi05Model
     from tau.backbone.memory import estimate_for_model
 
     backbone = getattr(model, "backbone", None)
-    if not isinstance(backbone, Pi05Model):
+    if not isinstance(backbone, Pi05Model) or not model.cameras:
         return None
     tactile = getattr(model, "tactile", None)
-    extra = 0 if tactile is None else 2 * tactile.tokens_per_sensor(backbone.config.num_image_tokens)
+    extra = 0 if tactile is None else sensors.NUM_SENSORS * tactile.tokens_per_sensor(backbone.config.num_image_tokens)
     return estimate_for_model(model, batch_size=batch_size, num_images=len(model.cameras), extra_prefix_tokens=extra)
 
 

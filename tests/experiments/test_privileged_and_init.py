@@ -54,6 +54,15 @@ def test_privileged_model_names_a_missing_or_wrong_state():
         PrivilegedConfig(cameras=["front"])
 
 
+def test_the_training_memory_estimate_skips_a_model_without_images():
+    """train.py prints the estimate before training; the trace needs an image, the privileged model reads none."""
+    from tau.train import training_memory_estimate
+
+    assert training_memory_estimate(_privileged(), batch_size=8) is None
+    tau = TauModel(build_config(TauConfig, {}, "model"))
+    assert training_memory_estimate(tau, batch_size=2) is not None
+
+
 def test_privileged_model_round_trips_its_spec():
     model = _privileged()
     rebuilt = build_model(model_spec(model), training=False)
