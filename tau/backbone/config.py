@@ -318,7 +318,8 @@ def variant_name(spec: GemmaSpec) -> str | None:
     return next((name for name, known in GEMMA_VARIANTS.items() if known == spec), None)
 
 
-# Sizes. `tiny` keeps CI fast (~1.5M parameters); `small` is for CPU experiments (~30M);
+# Sizes. `tiny` keeps CI fast (~1.5M parameters); `cpu` is the CPU-scale size between them (~5M,
+# ours: the learnability ladder's width rung, tau/experiments); `small` is for CPU experiments (~30M);
 # `pi05` is the reference π0.5 (PaliGemma 3B + Gemma 300M expert with adaRMSNorm), `pi0` the
 # reference π0 (same sizes, plain RMSNorm expert, state token in the suffix, 48 prompt tokens).
 SIZES: dict[str, Pi05Config] = {
@@ -331,6 +332,16 @@ SIZES: dict[str, Pi05Config] = {
         max_token_len=64,  # task-only byte prompts run ~60 ids
         state_encoding="continuous",
         size_name="tiny",
+    ),
+    "cpu": Pi05Config(
+        vision=SiglipSpec(width=192, depth=3, mlp_dim=768, num_heads=4, patch_size=16),
+        vlm=GemmaSpec(width=256, depth=3, mlp_dim=1024, num_heads=4, num_kv_heads=1, head_dim=64),
+        expert=GemmaSpec(width=128, depth=3, mlp_dim=512, num_heads=4, num_kv_heads=1, head_dim=64),
+        image_size=96,
+        vocab_size=BYTE_VOCAB_SIZE,
+        max_token_len=64,
+        state_encoding="continuous",
+        size_name="cpu",
     ),
     "small": Pi05Config(
         vision=SiglipSpec(width=384, depth=4, mlp_dim=1536, num_heads=6, patch_size=16),

@@ -142,6 +142,7 @@ LADDER = Study(
         Row("pi05_128px", "4: π0.5 (vision), 128 px", ("ablation=no_tactile", "backbone.image_size=128")),
         Row("pi05_10demos", "5: π0.5, 10 demos/task", ("ablation=no_tactile", "data.generator.episodes_per_task=10")),
         Row("pi05_50demos", "5: π0.5, 50 demos/task", ("ablation=no_tactile", "data.generator.episodes_per_task=50")),
+        Row("pi05_cpu_size", "7: π0.5, the cpu size (~5M)", ("ablation=no_tactile", "backbone=cpu")),
         Row("tau_96px", "τ-Wrist at the recipe, from scratch", ("model=tau", "ablation=full", "ssl.view=wrist")),
     ),
     uses_base=False,

@@ -64,13 +64,13 @@ def test_pi05_keys_follow_reference_layout(meta_pi05):
     assert not any(k.startswith("paligemma_with_expert.gemma_expert") and k.endswith("layernorm.weight") for k in keys)
 
 
-@pytest.mark.parametrize("size", ["tiny", "small"])
+@pytest.mark.parametrize("size", ["tiny", "cpu", "small"])
 def test_sizes_build_with_expected_scale(size):
     cfg = Pi05Config.from_size(size)
     with torch.device("meta"):
         model = Pi05Model(cfg)
     total = model.parameter_counts()["total"]
-    low, high = {"tiny": (1e6, 3e6), "small": (20e6, 60e6)}[size]
+    low, high = {"tiny": (1e6, 3e6), "cpu": (3e6, 10e6), "small": (20e6, 60e6)}[size]
     assert low <= total <= high
     assert _unmatched(model.state_dict()) == []
     assert model.vlm_width == cfg.vlm.width and model.vision_width == cfg.vision.width

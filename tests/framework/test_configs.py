@@ -75,7 +75,7 @@ def test_model_pi05_is_tau_without_touch(tmp_path, tiny_root):
     [("trainer", o) for o in ("cpu", "gpu", "ddp", "fsdp")]
     + [("logger", o) for o in ("csv", "wandb", "tensorboard", "many")]
     + [("callbacks", o) for o in ("default", "ema")]
-    + [("backbone", o) for o in ("tiny", "small", "pi05")],
+    + [("backbone", o) for o in ("tiny", "cpu", "small", "pi05")],
 )
 def test_group_option_composes_and_instantiates(group, option, tmp_path):
     if option == "tensorboard":
