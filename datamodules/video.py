@@ -51,6 +51,11 @@ class VideoConfig:
         crf: constant rate factor; lower is higher quality (h264 18 is visually lossless).
         gop: keyframe interval in frames; small means cheap random access.
         preset: encoder speed preset ("veryfast" for x264, a number 0-13 for svt-av1).
+        encoder_threads: encoder threads (0 = the encoder's automatic count). 1 by default (ours):
+            with automatic threads libx264's output for the same frames differed from run to run on
+            a loaded machine (3 distinct streams in 60 encodes, measured here, even with the row
+            padding zeroed), so a data set would not be reproducible byte for byte. Cost: at 224 px
+            one thread encoded noise frames 0.7-0.9x as fast as automatic threads on 2 cores.
     """
 
     codec: str = "h264"
@@ -58,6 +63,7 @@ class VideoConfig:
     crf: int = 18
     gop: int = 2
     preset: str | None = None
+    encoder_threads: int = 1
 
     def __post_init__(self) -> None:
         if self.codec not in _ENCODERS:
@@ -68,6 +74,8 @@ class VideoConfig:
             raise ValueError(f"VideoConfig.crf={self.crf}; expected 0..63")
         if self.gop < 1:
             raise ValueError(f"VideoConfig.gop={self.gop}; expected >= 1")
+        if self.encoder_threads < 0:
+            raise ValueError(f"VideoConfig.encoder_threads={self.encoder_threads}; expected >= 0 (0 = automatic)")
 
     @property
     def encoder(self) -> str:
@@ -80,6 +88,18 @@ class VideoConfig:
         if self.codec == "h264":
             opts["bf"] = "0"
         return opts
+
+
+def _zero_row_padding(frame) -> None:
+    """Zero the bytes past each row's end in an 8-bit planar frame (its `line_size` exceeds the width).
+
+    FFmpeg leaves that alignment padding uninitialized and libx264 reads it: the same frames encoded
+    twice gave different streams (and decoded pixels 1-8 levels apart) from run to run. Zeroed, a data
+    set's videos are reproducible byte for byte (tests/data/test_video.py).
+    """
+    for plane in frame.planes:
+        rows = np.frombuffer(plane, dtype=np.uint8).reshape(-1, plane.line_size)  # (rows, line_size), a view
+        rows[:, plane.width :] = 0
 
 
 class VideoFileWriter:
@@ -105,6 +125,7 @@ class VideoFileWriter:
         self._container = av.open(str(self.path), mode="w")
         stream = self._container.add_stream(self.config.encoder, rate=self.fps, options=self.config.options())
         stream.width, stream.height, stream.pix_fmt = self.width, self.height, self.config.pix_fmt
+        stream.codec_context.thread_count = self.config.encoder_threads
         stream.time_base = Fraction(1, self.fps)
         self._stream = stream
 
@@ -119,6 +140,7 @@ class VideoFileWriter:
             frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
             # explicit single-threaded conversion: swscale thread pools deadlock in forked children
             frame = frame.reformat(format=self.config.pix_fmt, threads=1)
+            _zero_row_padding(frame)
             frame.pts = self.num_frames
             self._mux(self._stream.encode(frame))
             self.num_frames += 1
