@@ -12,6 +12,7 @@ Layout (format version 1)::
       tasks.json                          optional {episode_name: task}
       <episode_name>/
         meta.json                         required, see RawEpisodeMeta
+        tau_raw_episode.json              optional, write_raw_episode's marker (not read by the converter)
         episode.json                      optional {"task": "..."} (post-hoc annotation)
         recording.json                    optional, the recorders' own counts (tau.teleop writes it)
         cameras/<camera>.mp4              RGB video, any codec PyAV decodes (h264 from our writer)
@@ -36,6 +37,8 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +47,7 @@ import numpy as np
 
 from datamodules.errors import (
     CorruptFileError,
+    DatasetExistsError,
     EmptyEpisodeError,
     MissingStreamError,
     NonFiniteError,
@@ -637,10 +641,116 @@ def read_task_table(raw_dir: str | Path) -> dict[str, str]:
     return data
 
 
+def add_to_task_table(raw_dir: str | Path, entries: Mapping[str, str]) -> Path:
+    """Merge {episode_name: task} into ``RAW_DIR/tasks.json``; returns its path.
+
+    The entries already there are kept as they are; an episode it already lists with another task is
+    refused (``DatasetExistsError`` naming the file), and so is a tasks.json that does not read as
+    one (``read_task_table``'s error): it is never replaced. The merged table is written to a temp
+    file beside it and renamed over it, so a reader sees the old table or the new one, never a part.
+    """
+    path = Path(raw_dir) / "tasks.json"
+    if path.exists() and not path.is_file():
+        raise DatasetExistsError("tasks.json is not a file; refusing to replace it", file=path, expected="a JSON file")
+    table = read_task_table(raw_dir)
+    clash = {k: table[k] for k, v in entries.items() if k in table and table[k] != v}
+    if clash:
+        name = sorted(clash)[0]
+        raise DatasetExistsError(
+            "tasks.json already lists this episode with another task; refusing to change it",
+            file=path,
+            key=name,
+            value=clash[name],
+            expected=entries[name],
+        )
+    merged = {**table, **entries}
+    if path.is_file() and merged == table:
+        return path
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    with open(tmp, "w") as fh:
+        fh.write(json.dumps(merged, indent=1) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
 # ----------------------------------------------------------------------------- reference writer
 def save_npy(path: Path, array: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     np.save(path, np.ascontiguousarray(array), allow_pickle=False)
+
+
+RAW_EPISODE_MARKER = "tau_raw_episode.json"  # <episode>/tau_raw_episode.json: "write_raw_episode wrote this"
+RAW_EPISODE_MARKER_CONTENT = {"written_by": "datamodules.raw.write_raw_episode", "format_version": FORMAT_VERSION}
+# What write_raw_episode puts into an episode directory: the top level, and per stream folder the
+# file names it writes (<name>.mp4 / <name>.npy and <name>.timestamps.npy).
+RAW_EPISODE_ENTRIES = ("meta.json", RAW_EPISODE_MARKER, "cameras", "tactile", "robot")
+_STREAM_SUFFIXES = {"cameras": (".mp4", ".timestamps.npy"), "tactile": (".npy", ".timestamps.npy")}
+_ROBOT_FILES = tuple(f"{s.split('/')[1]}{x}" for s in JOINT_STREAMS for x in (".npy", ".timestamps.npy"))
+
+
+def _shown(names: list[str]) -> list[str]:
+    return names[:8] + ([f"... {len(names) - 8} more"] if len(names) > 8 else [])
+
+
+def why_episode_not_replaceable(path: str | Path) -> str | None:
+    """None if ``write_raw_episode(..., overwrite=True)`` may replace path (missing, an empty
+    directory, or a raw episode it wrote: its marker, and nothing beside the files it writes), else
+    what is there that forbids it, in words. An ``episode.json`` annotation, a teleop recording or
+    any file someone added is never replaced."""
+    path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        return None
+    if path.is_symlink() or not path.is_dir():
+        return "it is a file or a link, not a directory"
+    entries = sorted(p.name for p in path.iterdir())
+    if not entries:
+        return None
+    if not (path / RAW_EPISODE_MARKER).is_file():
+        return f"it is not a raw episode this program wrote (no {RAW_EPISODE_MARKER}); it holds {_shown(entries)}"
+    foreign = [n for n in entries if n not in RAW_EPISODE_ENTRIES]
+    if foreign:
+        return f"beside the raw episode it holds entries write_raw_episode did not make: {_shown(foreign)}"
+    for folder in ("cameras", "tactile", "robot"):
+        sub = path / folder
+        if not sub.exists():
+            continue
+        if sub.is_symlink() or not sub.is_dir():
+            return f"its {folder} is not a directory"
+        foreign = sorted(
+            p.name
+            for p in sub.iterdir()
+            if p.is_symlink()
+            or not p.is_file()
+            or (p.name not in _ROBOT_FILES if folder == "robot" else not p.name.endswith(_STREAM_SUFFIXES[folder]))
+        )
+        if foreign:
+            return f"its {folder}/ holds files write_raw_episode did not make: {_shown(foreign)}"
+    return None
+
+
+def check_episode_replaceable(path: str | Path) -> None:
+    """Raise DatasetExistsError unless overwrite may replace path (see ``why_episode_not_replaceable``)."""
+    why = why_episode_not_replaceable(path)
+    if why is not None:
+        raise DatasetExistsError(
+            f"refusing to replace this raw episode directory: {why}",
+            file=path,
+            expected=f"a missing or empty directory, or a raw episode write_raw_episode wrote ({RAW_EPISODE_MARKER})",
+        )
+
+
+def _check_episode_target(root: Path, overwrite: bool) -> None:
+    if overwrite:
+        check_episode_replaceable(root)
+    elif root.is_symlink() or (root.exists() and (not root.is_dir() or any(root.iterdir()))):
+        raise DatasetExistsError(
+            "raw episode directory already exists and is not empty (overwrite=True replaces a raw episode this "
+            "program wrote, never anything else)",
+            file=root,
+            expected="a missing or empty directory",
+        )
 
 
 def write_raw_episode(
@@ -651,6 +761,9 @@ def write_raw_episode(
     joint_state: tuple[np.ndarray, np.ndarray],
     leader_joints: tuple[np.ndarray, np.ndarray],
     camera_fps: int = 15,
+    *,
+    overwrite: bool = False,
+    record: Mapping | None = None,
 ) -> Path:
     """Write one raw episode. Each stream is ``(values, host_timestamps)``.
 
@@ -658,7 +771,16 @@ def write_raw_episode(
     joint_state / leader_joints: ((N, D), (N,)). ``camera_fps`` only sets the container's nominal
     rate; the host timestamps are what the converter uses. Values are written as given (the
     converter checks them), timestamps as float64.
+
+    The episode is written into a hidden temporary directory beside path (``.<name>.tmp-*``; the
+    converter ignores hidden directories) and renamed onto path when complete, so path is either
+    absent or a whole episode. path must be missing or an empty directory; with overwrite=True it may
+    also be a raw episode this function wrote (``why_episode_not_replaceable``), which is moved aside
+    and deleted only after the new one is in place. Anything else raises ``DatasetExistsError``
+    naming the directory, before anything is written. Beside ``meta.json`` the episode gets
+    ``tau_raw_episode.json`` (the writer's marker, with ``record`` if given; the converter ignores it).
     """
+    from datamodules.format.io import fsync_dir, rename_no_replace
     from datamodules.video import VideoConfig, VideoFileWriter
 
     if set(cameras) != set(meta.cameras) or set(tactile) != set(meta.tactile):
@@ -667,18 +789,42 @@ def write_raw_episode(
             f"{list(meta.cameras)} / {list(meta.tactile)}"
         )
     root = Path(path)
-    root.mkdir(parents=True, exist_ok=True)
-    (root / "meta.json").write_text(json.dumps(meta.to_json(), indent=2, sort_keys=True) + "\n")
-    for name, (frames, ts) in cameras.items():
-        writer = VideoFileWriter(
-            root / f"cameras/{name}.mp4", camera_fps, frames.shape[1], frames.shape[2], VideoConfig(gop=camera_fps)
-        )  # a realistic recorder GOP: 1 keyframe/s
-        writer.append(frames)
-        writer.close()
-        save_npy(root / f"cameras/{name}.timestamps.npy", ts.astype(np.float64))
-    streams = {f"tactile/{k}": v for k, v in tactile.items()}
-    streams.update({"robot/joint_state": joint_state, "robot/leader_joints": leader_joints})
-    for stream, (values, ts) in streams.items():
-        save_npy(root / f"{stream}.npy", values)
-        save_npy(root / f"{stream}.timestamps.npy", ts.astype(np.float64))
+    _check_episode_target(root, overwrite)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.tmp-", dir=root.parent))  # new, never an existing dir
+    aside = None
+    try:
+        (tmp / "meta.json").write_text(json.dumps(meta.to_json(), indent=2, sort_keys=True) + "\n")
+        for name, (frames, ts) in cameras.items():
+            writer = VideoFileWriter(
+                tmp / f"cameras/{name}.mp4", camera_fps, frames.shape[1], frames.shape[2], VideoConfig(gop=camera_fps)
+            )  # a realistic recorder GOP: 1 keyframe/s
+            writer.append(frames)
+            writer.close()
+            save_npy(tmp / f"cameras/{name}.timestamps.npy", ts.astype(np.float64))
+        streams = {f"tactile/{k}": v for k, v in tactile.items()}
+        streams.update({"robot/joint_state": joint_state, "robot/leader_joints": leader_joints})
+        for stream, (values, ts) in streams.items():
+            save_npy(tmp / f"{stream}.npy", values)
+            save_npy(tmp / f"{stream}.timestamps.npy", ts.astype(np.float64))
+        marker = dict(RAW_EPISODE_MARKER_CONTENT, **({"record": dict(record)} if record is not None else {}))
+        (tmp / RAW_EPISODE_MARKER).write_text(json.dumps(marker, indent=2, sort_keys=True) + "\n")
+        _check_episode_target(root, overwrite)  # again: files may have appeared while the episode was written
+        if root.is_dir():
+            if any(root.iterdir()):  # overwrite of an episode this writer made (checked just above)
+                aside = Path(tempfile.mkdtemp(prefix=f".{root.name}.old-", dir=root.parent))
+                os.replace(root, aside / root.name)
+            else:
+                root.rmdir()  # empty: nothing is lost; rename_no_replace refuses any directory
+        fsync_dir(tmp)
+        rename_no_replace(tmp, root)
+        fsync_dir(root.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if aside is not None and not root.exists():
+            os.replace(aside / root.name, root)  # the old episode back where it was
+            aside.rmdir()
+        raise
+    if aside is not None:
+        shutil.rmtree(aside, ignore_errors=True)
     return root

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import json
 import os
 from pathlib import Path
@@ -22,6 +24,43 @@ def write_json(path: Path, obj: Any) -> None:
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+_RENAME_NOREPLACE = 1  # linux/fs.h
+_AT_FDCWD = -100
+
+
+def _renameat2():
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    return fn
+
+
+_RENAMEAT2 = _renameat2()
+
+
+def rename_no_replace(src: Path, dst: Path) -> None:
+    """Rename src onto dst only if dst does not exist; FileExistsError otherwise.
+
+    ``os.rename`` of a directory silently replaces an existing empty directory (and a file replaces a
+    file): this never does. Linux ``renameat2(RENAME_NOREPLACE)`` makes the check and the rename one
+    step; where it is missing (other systems, file systems without it) the check comes just before.
+    """
+    if _RENAMEAT2 is not None:
+        if _RENAMEAT2(_AT_FDCWD, os.fsencode(src), _AT_FDCWD, os.fsencode(dst), _RENAME_NOREPLACE) == 0:
+            return
+        err = ctypes.get_errno()
+        if err == errno.EEXIST:
+            raise FileExistsError(err, f"{dst} exists; refusing to replace it", str(dst))
+        if err not in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+            raise OSError(err, os.strerror(err), str(src), None, str(dst))
+    if os.path.lexists(dst):
+        raise FileExistsError(errno.EEXIST, f"{dst} exists; refusing to replace it", str(dst))
+    os.rename(src, dst)
 
 
 def read_json(path: Path) -> Any:
