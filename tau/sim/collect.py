@@ -13,13 +13,16 @@ the seeds).
 
 `--raw` emits what real recorders would (datamodules/raw.py format): cameras at 15 FPS, tactile at
 40 FPS, joint state and leader (commanded) joints at 100 Hz, each stream starting at its own random
-offset, with timestamp jitter and a host-clock epoch, for the converter's end-to-end tests.
+offset, with timestamp jitter and a host-clock epoch, for the converter's end-to-end tests. Raw
+episodes are added to RAW_DIR beside what it holds (`collect_raw`): nothing there is overwritten,
+tasks.json is merged, and seeds already collected into RAW_DIR are skipped.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import sys
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -415,18 +418,44 @@ class RawRecorder:
         return out
 
 
-def collect_raw(cfg: CollectConfig) -> Path:
-    from datamodules.raw import RawEpisodeMeta, write_raw_episode
+RAW_COLLECTOR = "tau.sim.collect"  # the collector named in its episodes' tau_raw_episode.json records
 
+
+def collect_raw(cfg: CollectConfig) -> Path:
+    """Raw recordings of successful expert episodes, added to RAW_DIR (cfg.out) beside what it holds.
+
+    Nothing in RAW_DIR is overwritten or deleted: every episode is written whole (a temp directory
+    renamed onto ``<task>_<k>``, k one more than the largest of that task in RAW_DIR or its tasks.json)
+    and ``tasks.json`` is merged, not rewritten (``datamodules.raw.add_to_task_table``). Seeds already
+    collected into RAW_DIR for a task (the episodes' ``tau_raw_episode.json`` records) are skipped, so
+    a second collect adds new demonstrations rather than copies of the first ones.
+    """
+    from datamodules.errors import DatasetExistsError
+    from datamodules.raw import RawEpisodeMeta, add_to_task_table, read_task_table, write_raw_episode
+
+    if cfg.overwrite:
+        raise ValueError(
+            "CollectConfig.overwrite does not apply with --raw: raw episodes are added to out= beside what it "
+            "holds and never replaced; give a new directory for a fresh recording"
+        )
     root = Path(cfg.out)
+    if root.exists() and not root.is_dir():
+        raise DatasetExistsError("out= exists and is not a directory", file=root, expected="a raw directory")
     root.mkdir(parents=True, exist_ok=True)
-    tasks_json = {}
+    read_task_table(root)  # a tasks.json that does not read is refused before anything is collected
+    used = _collected_seeds(root)
+    if used:
+        print(f"{root} holds episodes collected earlier (seeds {dict(sorted(used.items()))}): adding new ones")
     for task in cfg.tasks:
         # the env renders nothing at 10 Hz; the recorder renders each camera at its own 15 FPS clock
         env = TacAuraEnv(cfg.env_config(task, cameras=()))
         env_cams = EnvConfig().cameras
-        seed, kept = cfg.seed, 0
-        while kept < cfg.episodes and seed < cfg.seed + 3 * cfg.episodes + 5:
+        seed, tried, kept = cfg.seed - 1, 0, 0
+        while kept < cfg.episodes and tried < 3 * cfg.episodes + 5:
+            seed += 1
+            if seed in used.get(task, ()):
+                continue  # already in RAW_DIR
+            tried += 1
             rec = RawRecorder(env, np.random.default_rng(10_000 + seed), env_cams)
             env.reset(seed)
             expert = make_expert(env, ExpertConfig(noise=cfg.expert_noise), seed)
@@ -439,11 +468,10 @@ def collect_raw(cfg: CollectConfig) -> Path:
                 if tail > cfg.tail_steps or expert.done:
                     break
             env.substep_hook = None
-            seed += 1
             if not info["success"]:
                 continue
             s = rec.streams_out()
-            name = f"{task}_{kept:04d}"
+            name = _free_episode_name(root, task)
             meta = RawEpisodeMeta(
                 cameras=tuple(env_cams),
                 tactile=PADS,
@@ -458,12 +486,41 @@ def collect_raw(cfg: CollectConfig) -> Path:
                 joint_state=s["robot/joint_state"],
                 leader_joints=s["robot/leader_joints"],
                 camera_fps=int(rec.rates.camera_fps),
+                record={"collector": RAW_COLLECTOR, "task": task, "seed": seed, "sim_version": SIM_VERSION},
             )
-            tasks_json[name] = env.instruction
+            add_to_task_table(root, {name: env.instruction})  # after each episode: the table never lags behind
             kept += 1
         env.close()
-    (root / "tasks.json").write_text(json.dumps(tasks_json, indent=1) + "\n")
     return root
+
+
+def _collected_seeds(root: Path) -> dict[str, set[int]]:
+    """{task: seeds} of the episodes in root that this collector wrote (their marker's record)."""
+    from datamodules.raw import RAW_EPISODE_MARKER
+
+    used: dict[str, set[int]] = {}
+    for marker in sorted(root.glob(f"[!.]*/{RAW_EPISODE_MARKER}")):
+        try:
+            record = json.loads(marker.read_text()).get("record") or {}
+        except (OSError, ValueError, AttributeError):
+            continue
+        if (
+            isinstance(record, dict)
+            and record.get("collector") == RAW_COLLECTOR
+            and isinstance(record.get("seed"), int)
+        ):
+            used.setdefault(str(record.get("task")), set()).add(record["seed"])
+    return used
+
+
+def _free_episode_name(root: Path, task: str) -> str:
+    """``<task>_<k:04d>``, k one more than the largest k of the task among root's entries and tasks.json."""
+    from datamodules.raw import read_task_table
+
+    pattern = re.compile(rf"^{re.escape(task)}_(\d{{4,}})$")
+    names = [p.name for p in root.iterdir()] + list(read_task_table(root))
+    taken = [int(m.group(1)) for n in names if (m := pattern.match(n))]
+    return f"{task}_{max(taken, default=-1) + 1:04d}"
 
 
 # ------------------------------------------------------------------------------- cached default
