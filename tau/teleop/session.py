@@ -3,7 +3,7 @@
 Episode controls (the live page's buttons and keys, the terminal keys, or the Python API):
 
 - ``start``: a new take of the next episode (``episode_<k>``, k one more than the largest in
-  RAW_DIR); in the simulator the scene is reset to a new seed first.
+  RAW_DIR, looked up again at every start); in the simulator the scene is reset to a new seed first.
 - ``stop``: the take is checked (every stream has samples, the files read back with
   ``datamodules.raw``) and committed by renaming its temporary directory onto ``RAW_DIR/episode_<k>``;
   the episode counter advances.
@@ -13,9 +13,11 @@ Episode controls (the live page's buttons and keys, the terminal keys, or the Py
   because a stopped demonstration is not a demonstration of the task (``estop_take=keep`` saves it,
   marked in recording.json). ``reset_estop`` releases it.
 
-Nothing that exists in RAW_DIR is modified: episodes are only ever added, a lock file keeps a
-second session out, and a take that fails its read-back check is kept hidden
-(``.episode_<k>.take<n>.<pid>.invalid``) and reported instead of being committed or deleted.
+Nothing that exists in RAW_DIR is modified: episodes are only ever added (a commit never renames
+onto an existing entry, not even an empty directory), a lock file keeps a second session out,
+``discard`` deletes only the take's own temporary directory, and a take that fails its read-back
+check is kept hidden (``.episode_<k>.take<n>.<pid>.invalid``) and reported instead of being
+committed or deleted.
 Each episode gets ``meta.json`` (datamodules.raw) and ``recording.json`` (what the recorders
 measured: frames, drops, rejected samples, rates per stream; control rate and clamps; the seed).
 """
@@ -33,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from datamodules.errors import DataError
+from datamodules.format.io import rename_no_replace
 from datamodules.raw import RawEpisode, RawEpisodeMeta
 from tau.teleop.clock import now
 from tau.teleop.control import ControlLoop
@@ -225,8 +228,13 @@ class Session:
             if self.reset_scene is not None:
                 seed = self.attempts
                 self.control.call(lambda: self.reset_scene(seed))
+            # the first free index again: an episode directory put into RAW_DIR since is never written over
+            self.next_index = max(self.next_index, self.first_free_index())
             name = f"episode_{self.next_index:04d}"
-            self.take = Take(self.out, name, f"{self.attempts}.{os.getpid()}")
+            try:
+                self.take = Take(self.out, name, f"{self.attempts}.{os.getpid()}")
+            except FileExistsError as err:
+                return self.reply(False, f"cannot start a take: {err}")
             self.attempts += 1
             self.take_t0, self.take_seed = now(), seed
             self.take_control0 = self.control_counters()
@@ -253,9 +261,15 @@ class Session:
                 check_episode(take.dir, self.recorders)
             except (DataError, OSError, ValueError) as err:
                 kept = take.dir.with_name(take.dir.name.replace(".tmp", ".invalid"))
-                os.rename(take.dir, kept)
+                try:
+                    rename_no_replace(take.dir, kept)
+                except OSError:
+                    kept = take.dir  # a same-named directory of an earlier session: left alone, the take stays
                 return self.reply(False, f"take of {take.name} failed its read-back check ({err}); kept at {kept}")
-            path = take.commit()
+            try:
+                path = take.commit()
+            except FileExistsError as err:  # an entry of that name appeared during the take: nothing replaced
+                return self.reply(False, f"take of {take.name} not committed: {err}")
             self.committed.append(take.name)
             self.next_index += 1
             self.last_episode = {"name": take.name, "duration_s": round(t_stop - self.take_t0, 2), "reason": reason}

@@ -4,8 +4,9 @@ A take (one attempt at an episode) is written into a hidden temporary directory 
 (``.<episode>.take<k>.<pid>.tmp``; the converter ignores hidden directories) while it is recorded, with
 bounded memory: video frames are encoded as they arrive, tactile and joint samples are appended to
 ``.npy`` files whose header is rewritten with the final row count on close. ``commit`` renames the
-directory onto ``RAW_DIR/<episode>`` (refusing an existing one); ``discard`` removes it, so a
-discarded or crashed take never appears as an episode.
+directory onto ``RAW_DIR/<episode>`` (refusing any existing entry, an empty directory included);
+``discard`` removes it (only this take's own directory), so a discarded or crashed take never
+appears as an episode.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datamodules.format.io import rename_no_replace
 from datamodules.raw import save_npy
 from datamodules.video import VideoConfig, VideoFileWriter
 
@@ -135,12 +137,13 @@ class Take:
         self.dir.mkdir()  # raises if it exists: a take directory is always our own, fresh one
 
     def commit(self) -> Path:
-        if self.final.exists():
+        fsync_dir(self.dir)
+        try:
+            rename_no_replace(self.dir, self.final)  # never onto an existing entry, not even an empty directory
+        except FileExistsError:
             raise FileExistsError(
                 f"episode directory {self.final} appeared during the take; kept the take at {self.dir}"
-            )
-        fsync_dir(self.dir)
-        os.rename(self.dir, self.final)
+            ) from None
         fsync_dir(self.root)
         return self.final
 

@@ -53,6 +53,16 @@ def test_take_commit_renames_and_discard_leaves_nothing(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["episode_0000", "episode_0001"]
 
 
+def test_take_commit_never_replaces_an_entry_that_appeared_during_the_take(tmp_path):
+    take = Take(tmp_path, "episode_0000", 0)
+    (take.dir / "meta.json").write_text("{}")
+    (tmp_path / "episode_0000").mkdir()  # empty: os.rename would silently replace it
+    with pytest.raises(FileExistsError, match="appeared during the take; kept the take at"):
+        take.commit()
+    assert (take.dir / "meta.json").is_file() and (tmp_path / "episode_0000").is_dir()
+    assert list((tmp_path / "episode_0000").iterdir()) == []
+
+
 def test_rate_clock_keeps_an_absolute_schedule_and_reports_skipped_ticks():
     clock = RateClock(100.0)
     clock.wait()

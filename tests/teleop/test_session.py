@@ -175,6 +175,19 @@ def test_existing_episodes_are_never_touched_and_one_session_per_directory(tmp_p
         fake_session(tmp_path / "file")
 
 
+def test_a_take_never_records_into_an_episode_directory_that_appeared_during_the_session(tmp_path):
+    session = fake_session(tmp_path)
+    with session:
+        (tmp_path / "episode_0000").mkdir()  # copied in from an earlier session while this one runs
+        (tmp_path / "episode_0000" / "meta.json").write_text("{}")
+        reply = session.start_episode()
+        assert reply["ok"] and "episode_0001" in reply["message"]
+        time.sleep(0.7)
+        assert "saved episode_0001" in session.stop_episode()["message"]
+    assert (tmp_path / "episode_0000" / "meta.json").read_text() == "{}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["episode_0000", "episode_0001"]
+
+
 def test_estop_take_keep_saves_the_stopped_take(tmp_path):
     session = fake_session(tmp_path, estop_take="keep")
     with session:
