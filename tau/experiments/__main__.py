@@ -1,15 +1,16 @@
 """`python -m tau.experiments <command> [key=value ...]`
 
     python -m tau.experiments table2 seeds=3          # Table 2 (ablations of τ-Wrist) at the CPU scale
-    python -m tau.experiments table1                  # Table 1 rows (τ views, π0.5, the baselines present here)
+    python -m tau.experiments table1                  # Table 1 rows (π0, π0.5, the baselines, τ's views)
     python -m tau.experiments generalization          # unseen objects and distractors, USB and eraser
     python -m tau.experiments base                    # the multi-task π0.5 base only (the studies train it first)
+    python -m tau.experiments base rows=pi0_base      # the π0 base (Table 1's π0 row fine-tunes from it)
     python -m tau.experiments table2 scale=gpu        # the same at the paper's scale (GPU configs)
     python -m tau.experiments table2 rows=tau_wrist,no_tactile dry_run=true   # print the commands
     python -m tau.experiments table table2            # rebuild results/sim/table2/table.* from its files
     python -m tau.experiments readme                  # README's results section from results/sim/*
 
-Keys: tau.experiments.runner.RunConfig (seeds, scale, rows, runs, results, trials, base, dry_run).
+Keys: tau.experiments.runner.RunConfig (seeds, scale, rows, runs, results, trials, base, base_pi0, dry_run).
 A killed study continues where it stopped when the same command is run again.
 """
 
@@ -46,7 +47,10 @@ def main(argv: list[str] | None = None) -> None:
     cfg = parse_kv(RunConfig, rest)
     study = BASE if command == "base" else STUDIES[command]
     if study is BASE:
-        cfg = RunConfig(**{**cfg.__dict__, "seeds": 1, "base": "none"})
+        # the π0.5 base unless rows= names the π0 one (rows=pi0_base), which only the π0 row needs
+        cfg = RunConfig(
+            **{**cfg.__dict__, "seeds": 1, "base": "none", "base_pi0": "none", "rows": cfg.rows or "pi05_base"}
+        )
     manifest = run_study(study, cfg)
     if not cfg.dry_run and study is not BASE:
         from tau.experiments.tables import results_dir

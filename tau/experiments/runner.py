@@ -2,7 +2,7 @@
 
 For each row, the seeds whose training is not finished go into one multirun
 
-    python train.py -m <scale overrides> <row overrides> [backbone.init=BASE] seed=0,1,2 ckpt_path=null
+    python train.py -m <scale overrides> <row overrides> [backbone.init=<the row's base>] seed=0,1,2 ckpt_path=null
         hydra.sweep.dir=<runs>/<study>/<scale>/<row> hydra.sweep.subdir=seed${seed}
 
 and the finished checkpoints whose evaluation is missing into one per variant
@@ -42,8 +42,11 @@ class RunConfig:
     rows: a comma list of row names to run (empty = all the study's rows).
     runs: where run directories (checkpoints) go; results: where the study's result files go.
     trials: eval trials per task (0 = the scale's).
-    base: the base checkpoint for fine-tuning ("" = the base study's, trained first when missing;
-        "none" = train from scratch).
+    base: the π0.5 base checkpoint every row but π0 fine-tunes from ("" = the base study's pi05_base,
+        trained first when missing; "none" = train from scratch).
+    base_pi0: the π0 base checkpoint the π0 row fine-tunes from (a π0.5 one does not fit its
+        backbone): "" = follow `base` when it is "" (the base study's pi0_base) or "none"; a
+        directory; "none". With `base=DIR` the π0 row needs `base_pi0=DIR|none`.
     dry_run: print the commands instead of running them.
     """
 
@@ -54,6 +57,7 @@ class RunConfig:
     results: str = "results/sim"
     trials: int = 0
     base: str = ""
+    base_pi0: str = ""
     dry_run: bool = False
 
     def __post_init__(self) -> None:
@@ -123,19 +127,24 @@ def row_available(row: Row) -> str:
 
 
 # ------------------------------------------------------------------------------------ commands
-def train_command(
-    cfg: RunConfig, study: Study, row: Row, seeds: list[int], base: str | None, resume: bool = False
-) -> list[str]:
-    """resume: the seeds' own checkpoints/last.ckpt exist (ckpt_path=last continues each); else fresh runs."""
+def train_overrides(cfg: RunConfig, study: Study, row: Row, base: str | None) -> list[str]:
+    """The config of one row's training jobs: the scale's overrides, the row's, the base it starts from."""
     scale = cfg.scale_config
     overrides = list(scale.base if study is BASE else scale.train) + list(row.overrides)
     if base:
         overrides.append(f"backbone.init={base}")
+    return overrides
+
+
+def train_command(
+    cfg: RunConfig, study: Study, row: Row, seeds: list[int], base: str | None, resume: bool = False
+) -> list[str]:
+    """resume: the seeds' own checkpoints/last.ckpt exist (ckpt_path=last continues each); else fresh runs."""
     return [
         sys.executable,
         "train.py",
         "-m",
-        *overrides,
+        *train_overrides(cfg, study, row, base),
         "seed=" + ",".join(str(s) for s in seeds),
         f"ckpt_path={'last' if resume else 'null'}",
         f"hydra.sweep.dir={row_dir(cfg, study, row)}",
@@ -186,19 +195,40 @@ def run_command(cmd: list[str], cfg: RunConfig, log: Path) -> float:
 
 
 # ------------------------------------------------------------------------------------ a study
-def base_checkpoint(cfg: RunConfig) -> Path:
-    return seed_dir(cfg, BASE, BASE.rows[0], 0)
+def base_row(name: str = "pi05_base") -> Row:
+    rows = {r.name: r for r in BASE.rows}
+    if name not in rows:
+        raise ValueError(f"base {name!r} is not a row of the base study ({sorted(rows)})")
+    return rows[name]
 
 
-def ensure_base(cfg: RunConfig) -> str | None:
-    """The base checkpoint directory to fine-tune from (trained now when missing), or None (from scratch)."""
-    if cfg.base == "none":
+def base_checkpoint(cfg: RunConfig, name: str = "pi05_base") -> Path:
+    return seed_dir(cfg, BASE, base_row(name), 0)
+
+
+def base_choice(cfg: RunConfig, name: str) -> str:
+    """What RunConfig says about base `name`: "" (the base study's), "none" or a directory."""
+    if name != "pi0_base" or cfg.base_pi0:
+        return cfg.base_pi0 if name == "pi0_base" else cfg.base
+    if cfg.base not in ("", "none"):
+        raise ValueError(
+            f"base={cfg.base} is a π0.5 base, which the π0 row cannot start from (its backbone is π0's): "
+            "give the π0 row its own with base_pi0=DIR, or base_pi0=none to train it from scratch"
+        )
+    return cfg.base
+
+
+def ensure_base(cfg: RunConfig, name: str = "pi05_base") -> str | None:
+    """Base `name`'s checkpoint directory to fine-tune from (trained now when missing), or None (from scratch)."""
+    choice = base_choice(cfg, name)
+    if choice == "none":
         return None
-    if cfg.base:
-        return str(Path(cfg.base).resolve())
-    run = base_checkpoint(cfg)
+    if choice:
+        return str(Path(choice).resolve())
+    run = base_checkpoint(cfg, name)
     if not training_done(run):
-        run_study(BASE, RunConfig(**{**cfg.__dict__, "seeds": 1, "rows": "", "base": "none"}))
+        only = {"seeds": 1, "rows": name, "base": "none", "base_pi0": "none"}
+        run_study(BASE, RunConfig(**{**cfg.__dict__, **only}))
     return str((run / "checkpoints" / "last").resolve())
 
 
@@ -207,13 +237,15 @@ def run_study(study: Study, cfg: RunConfig) -> dict:
     from tau.experiments.tables import collect
 
     t0 = time.time()
-    base = ensure_base(cfg) if study.uses_base else None
     wanted = [r for r in study.rows if not cfg.rows or r.name in cfg.rows.split(",")]
     unknown = set(cfg.rows.split(",")) - {r.name for r in study.rows} if cfg.rows else set()
     if unknown:
         raise ValueError(
             f"rows={cfg.rows}: {sorted(unknown)} are not rows of {study.name} ({[r.name for r in study.rows]})"
         )
+    # each base the wanted rows start from (π0.5's for all but π0), trained first when missing
+    needed = dict.fromkeys(r.base for r in wanted if not row_available(r)) if study.uses_base else {}
+    bases = {name: ensure_base(cfg, name) for name in needed}
     seeds = list(range(cfg.n_seeds))
     skipped, wall = {}, {}
     log = Path(cfg.runs) / study.name / cfg.scale / "study.log"
@@ -228,7 +260,8 @@ def run_study(study: Study, cfg: RunConfig) -> dict:
         for group, resume in ((started, True), ([s for s in pending if s not in started], False)):
             if group:  # a killed job continues from its own last.ckpt; the others start fresh
                 key = f"{row.name}/train" + ("_resumed" if resume else "")
-                wall[key] = run_command(train_command(cfg, study, row, group, base, resume), cfg, log)
+                cmd = train_command(cfg, study, row, group, bases.get(row.base), resume)
+                wall[key] = run_command(cmd, cfg, log)
         for variant in study.variants if study is not BASE else ():
             runs = [seed_dir(cfg, study, row, s) for s in seeds if not eval_done(seed_dir(cfg, study, row, s), variant)]
             if runs:
@@ -247,7 +280,8 @@ def run_study(study: Study, cfg: RunConfig) -> dict:
         "scale": cfg.scale,
         "seeds": seeds,
         "trials": cfg.n_trials,
-        "base": base,
+        "base": bases.get("pi05_base"),
+        **({"base_pi0": bases["pi0_base"]} if "pi0_base" in bases else {}),
         "skipped_rows": skipped,
         "command": shlex.join(["python", "-m", "tau.experiments", *sys.argv[1:]]) if sys.argv[1:] else None,
         "this_invocation_wall_s": round(time.time() - t0, 1),

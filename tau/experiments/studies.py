@@ -22,13 +22,16 @@ class Row:
     """One configuration of a study: a name (directory), the paper's label, its train.py overrides.
 
     requires: a model `_target_` that must be importable for the row to run (rows of models not in
-    this checkout are reported as not run, with the reason)."""
+    this checkout are reported as not run, with the reason).
+    base: the row of `BASE` it is fine-tuned from when its study `uses_base`: a base of its own
+        backbone architecture (a π0 model cannot start from π0.5 weights, nor the reverse)."""
 
     name: str
     label: str
     overrides: tuple[str, ...]
     requires: str | None = None
     eval_steps: tuple[int, ...] = ()  # earlier checkpoints (step_XXXXXX) also evaluated (nominal): success vs step
+    base: str = "pi05_base"
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,10 @@ class Scale:
     base: tuple[str, ...] = ()  # the base's train overrides (its own data set and length)
     env: dict = field(default_factory=dict)
 
+
+# π0 at a scale's size: the scale picks a π0.5-architecture size (tiny, small), π0 needs its backbone's
+# architecture (the state as a suffix token; tau.backbone.config.Pi05Config.arch) at that size.
+PI0_BACKBONE = ("backbone.arch=pi0", "backbone.state_encoding=suffix")
 
 TAU_WRIST = Row("tau_wrist", "τ-Wrist^Sup.", ("model=tau", "ablation=full", "ssl.view=wrist"))
 PI05 = Row("pi05", "π0.5", ("ablation=no_tactile",))
@@ -91,7 +98,7 @@ TABLE1 = Study(
     name="table1",
     title="Models and supervision views (paper Table 1)",
     rows=(
-        Row("pi0", "π0", ("model=pi0",), requires="tau.models.pi0.Pi0"),
+        Row("pi0", "π0", ("model=pi0", *PI0_BACKBONE), requires="tau.models.pi0.Pi0", base="pi0_base"),
         PI05,
         Row("forcevla", "ForceVLA†", ("model=forcevla",), requires="tau.models.forcevla.ForceVLAModel"),
         Row("forceflow", "ForceFlow†", ("model=forceflow",), requires="tau.models.forceflow.ForceFlowModel"),
@@ -180,10 +187,16 @@ SCALES: dict[str, Scale] = {
     ),
 }
 
-# The multi-task π0.5 base (no touch): all four tasks and their variants, trained once per scale.
+# The multi-task bases (no touch): all four tasks and their variants, trained once per scale, one per backbone
+# architecture: π0.5's for every row but π0, π0's for the π0 row (the paper fine-tunes π0 from π0's weights).
+# A base is trained when a row that needs it runs first (`python -m tau.experiments base` trains pi05_base;
+# `... base rows=pi0_base` the π0 one).
 BASE = Study(
     name="base",
-    title="Pretrained multi-task π0.5 base (no touch): four tasks, nominal + unseen objects + distractors",
-    rows=(Row("pi05_base", "π0.5 base", ("ablation=no_tactile",)),),
+    title="Pretrained multi-task bases (no touch): four tasks, nominal + unseen objects + distractors",
+    rows=(
+        Row("pi05_base", "π0.5 base", ("ablation=no_tactile",)),
+        Row("pi0_base", "π0 base", ("model=pi0", *PI0_BACKBONE), requires="tau.models.pi0.Pi0"),
+    ),
     uses_base=False,
 )

@@ -36,13 +36,7 @@ def _row(label, experiment, paper, avg, note=""):
 
 # Paper Table 1 (success rates over 20 trials per task).
 TABLE1: dict[str, Row] = {
-    "pi0": _row(
-        "π0",
-        None,
-        [(100, 25, 0), (100, 25, 15), (100, 65, 30), (100, 100, 35)],
-        20.00,
-        note="the π0 backbone is not in this code base yet (it comes with the real-checkpoint work)",
-    ),
+    "pi0": _row("π0", "pi0", [(100, 25, 0), (100, 25, 15), (100, 65, 30), (100, 100, 35)], 20.00),
     "pi05": _row("π0.5", "tau_wrist_no_tactile", [(100, 50, 20), (100, 35, 20), (100, 70, 35), (100, 100, 40)], 28.75),
     "forcevla": _row("ForceVLA†", "forcevla", [(100, 85, 0), (100, 45, 5), (100, 100, 70), (100, 100, 45)], 30.00),
     "forceflow": _row("ForceFlow†", "forceflow", [(90, 40, 0), (85, 30, 0), (90, 60, 45), (95, 95, 50)], 23.75),

@@ -97,3 +97,33 @@ def test_a_base_of_another_size_is_refused_before_loading(tmp_path):
     _, path = _pi05_base(tmp_path, image_size=32)
     with pytest.raises(ValueError, match=r"image_size: config 64, checkpoint 32"):
         TauModel(build_config(TauConfig, {"backbone": {"init": str(path)}}, "model"))
+
+
+def test_every_table1_row_builds_its_model_from_its_own_base_at_toy_scale(tmp_path):
+    """What `python -m tau.experiments table1 scale=toy` trains, built: the scale's and the row's overrides and
+    `backbone.init=<the row's base>`, each base saved from its own row of the base study (π0: a π0 base)."""
+    from tau.conf import check_train_config
+    from tau.experiments.runner import RunConfig, base_row, train_overrides
+    from tau.experiments.studies import BASE, TABLE1
+    from tests.framework.conftest import compose_train
+
+    run = RunConfig(scale="toy")
+
+    def spec(study, row, base=None):
+        return check_train_config(compose_train(train_overrides(run, study, row, base), tmp_path))["model"]
+
+    bases = {}
+    for name in dict.fromkeys(r.base for r in TABLE1.rows):
+        torch.manual_seed(0)
+        base = build_model(spec(BASE, base_row(name)))
+        bases[name] = (base, str(save_inference_checkpoint(tmp_path / name, base)))
+    for row in TABLE1.rows:
+        base, path = bases[row.base]
+        model = build_model(spec(TABLE1, row, path))
+        backbone = getattr(model, "backbone", None)
+        if backbone is None:  # ForceFlow†: no VLA backbone to start from
+            continue
+        assert backbone.config.arch == base.backbone.config.arch, row.name
+        weights = base.backbone.state_dict()
+        for k, v in backbone.state_dict().items():
+            assert torch.equal(v, weights[k]), (row.name, k)

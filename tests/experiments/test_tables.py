@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from tau.experiments.runner import RunConfig, eval_command, train_command, training_done
+from tau.experiments.runner import RunConfig, ensure_base, eval_command, train_command, training_done
 from tau.experiments.stats import average_rate, combine, wilson_interval
-from tau.experiments.studies import GENERALIZATION, STUDIES, TABLE2, Study
+from tau.experiments.studies import GENERALIZATION, STUDIES, TABLE1, TABLE2, Study
 from tau.experiments.tables import build_table, markdown, stage_counts, table_csv, write_tables
 
 
@@ -129,6 +129,18 @@ def test_commands_are_hydra_multiruns_with_fixed_directories(tmp_path):
     assert f"ckpt={runs[0]},{runs[1]}" in ev and "trials=40" in ev and "out=${ckpt}/eval/distractors" in ev
     assert "tasks=[usb_insertion,whiteboard_erasing]" in ev
     assert "trials=20" in eval_command(cfg, GENERALIZATION, row, runs, "nominal")
+
+
+def test_the_pi0_row_has_pi0_s_backbone_and_its_own_base(tmp_path):
+    (row,) = [r for r in TABLE1.rows if r.name == "pi0"]
+    assert row.base == "pi0_base" and {r.base for r in TABLE1.rows if r is not row} == {"pi05_base"}
+    cmd = train_command(RunConfig(scale="cpu"), TABLE1, row, [0], base=ensure_base(RunConfig(base_pi0="/p0"), row.base))
+    assert "backbone.arch=pi0" in cmd and "backbone.state_encoding=suffix" in cmd and "backbone.init=/p0" in cmd
+    assert ensure_base(RunConfig(base="none"), "pi0_base") is None  # base=none: every row from scratch
+    default = ensure_base(RunConfig(runs=str(tmp_path), dry_run=True), "pi0_base")  # dry run: prints the base's job
+    assert default.endswith("base/cpu/pi0_base/seed0/checkpoints/last")
+    with pytest.raises(ValueError, match="base_pi0=DIR"):  # a π0.5 base given for every row does not fit π0
+        ensure_base(RunConfig(base="/p05"), "pi0_base")
 
 
 def test_a_run_is_done_only_at_its_max_steps(tmp_path):

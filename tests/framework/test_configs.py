@@ -7,12 +7,15 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from tau.experiments.studies import PI0_BACKBONE
 from tau.ssl import VIEWS
 from tau.train import train
 from tests.framework.conftest import CONF_DIR, EXPERIMENTS, PAPER_EXPERIMENTS, compose_train
 
 FAST = ["trainer.fast_dev_run=true", "test_after_fit=false"]
 TINY = ["backbone=tiny", "data=synthetic", "trainer=cpu", "optim=quick"]
+# π0 at tiny: the tiny size with π0's architecture (as the studies run it; tau.experiments.studies.PI0_BACKBONE)
+TINY_ARCH = {"pi0": list(PI0_BACKBONE)}
 
 
 def test_there_is_an_experiment_per_tau_row_of_tables_1_and_2():
@@ -29,7 +32,8 @@ def test_there_is_an_experiment_per_tau_row_of_tables_1_and_2():
 @pytest.mark.parametrize("experiment", PAPER_EXPERIMENTS)
 def test_experiment_composes_to_the_paper_recipe(experiment, tmp_path):
     cfg = compose_train([f"experiment={experiment}", "data.root=/unused"], tmp_path)
-    assert cfg.backbone.size_name == "pi05" and cfg.optim.lr == 5e-5 and cfg.optim.warmup_steps == 10000
+    size = "pi0" if experiment == "pi0" else "pi05"  # the reference size of the row's architecture
+    assert cfg.backbone.size_name == size and cfg.optim.lr == 5e-5 and cfg.optim.warmup_steps == 10000
     assert cfg.trainer.max_steps == 30000 and cfg.trainer.precision == "bf16-mixed"
     assert cfg.ssl.weight == 0.3 and cfg.ssl.w_min == 0.2 and cfg.ssl.w_max == 5.0
     OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
@@ -37,7 +41,7 @@ def test_experiment_composes_to_the_paper_recipe(experiment, tmp_path):
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_experiment_runs_one_step_on_tiny(experiment, tmp_path, tiny_root):
-    cfg = compose_train([f"experiment={experiment}", *TINY, *FAST], tmp_path, tiny_root)
+    cfg = compose_train([f"experiment={experiment}", *TINY, *TINY_ARCH.get(experiment, []), *FAST], tmp_path, tiny_root)
     assert cfg.backbone.size_name == "tiny"  # the command line wins over the experiment's defaults
     metrics, objects = train(cfg)
     assert objects["trainer"].global_step == 1

@@ -127,10 +127,7 @@ def test_table1_rows_name_existing_experiments_and_the_papers_numbers():
     from tests.framework.conftest import EXPERIMENTS
 
     assert list(TABLE1) == ["pi0", "pi05", "forcevla", "forceflow", "trex", "tau_wrist", "tau_front", "tau_dual"]
-    for key, row in TABLE1.items():
+    for row in TABLE1.values():
         assert set(row.paper) == set(TASKS)
-        if row.experiment is None:
-            assert key == "pi0" and row.note and row.overrides == ()
-        else:
-            assert row.experiment in EXPERIMENTS and row.overrides == (f"experiment={row.experiment}",)
+        assert row.experiment in EXPERIMENTS and row.overrides == (f"experiment={row.experiment}",)
     assert TABLE1["tau_wrist"].paper_avg == 71.25 and TABLE1["forcevla"].paper["stamp_press"] == (100, 100, 70)
