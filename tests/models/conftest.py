@@ -6,9 +6,11 @@ import pytest
 import torch
 
 from datamodules.testing import write_tiny_dataset
+from tau.backbone import Pi05Config
 from tau.backbone.gemma import AdaRMSNorm
 from tau.models.forceflow import ForceFlowConfig, ForceFlowModel
 from tau.models.forcevla import ForceVLAConfig, ForceVLAModel
+from tau.models.pi0 import Pi0, Pi0ModelConfig
 from tau.models.trex import TRexConfig, TRexModel
 from tau.testing import make_batch
 
@@ -16,7 +18,10 @@ MODELS = {
     "forcevla": (ForceVLAConfig, ForceVLAModel),
     "forceflow": (ForceFlowConfig, ForceFlowModel),
     "trex": (TRexConfig, TRexModel),
+    "pi0": (Pi0ModelConfig, Pi0),
 }
+# Fields a model needs at tiny scale beyond its config's defaults (π0's default backbone is the reference size).
+TINY = {"pi0": lambda: {"backbone": Pi05Config.from_size("tiny", arch="pi0", state_encoding="suffix")}}
 # `tau.module.data_stats`-shaped statistics: the processor's q01/q99 and the per-dim min/max (ForceFlow†'s min-max)
 KEYS = ("observation.state", "action")
 QUANTILES = {"q01": [-1.5] * 8, "q99": [1.8] * 8}
@@ -33,7 +38,7 @@ STATS = {
 def build(kind: str, seed: int = 0, training: bool = True, **overrides):
     cfg_cls, model_cls = MODELS[kind]
     torch.manual_seed(seed)
-    model = model_cls(cfg_cls(**overrides), training=training)
+    model = model_cls(cfg_cls(**{**TINY.get(kind, dict)(), **overrides}), training=training)
     model.set_data_stats(STATS)
     return model
 

@@ -6,6 +6,7 @@ import math
 import pytest
 import torch
 
+from tau.experiments.studies import PI0_BACKBONE
 from tau.policy import load_policy
 from tau.sim.evaluate import EvalConfig, evaluate
 from tau.train import train
@@ -23,12 +24,16 @@ EXTRA = {
     "forcevla": ["router/dropped_frac", "router/entropy"],
     "forceflow": ["train/flow/summary"],
     "trex": ["train/tactile_flow"],
+    "pi0": [],
 }
+# π0 at the tiny size: π0's architecture (tau.experiments.studies.PI0_BACKBONE)
+ARCH = {"pi0": list(PI0_BACKBONE)}
 
 
-@pytest.mark.parametrize("name", ["forcevla", "forceflow", "trex"])
+@pytest.mark.parametrize("name", ["forcevla", "forceflow", "trex", "pi0"])
 def test_train_save_load_and_evaluate(name, tmp_path, tiny_root):
-    metrics, objects = train(compose_train([f"model={name}", *FEW_STEPS], tmp_path, tiny_root))
+    overrides = [f"model={name}", *ARCH.get(name, []), *FEW_STEPS]
+    metrics, objects = train(compose_train(overrides, tmp_path, tiny_root))
     model = objects["model"].model
     assert type(model).name == name and objects["trainer"].global_step == 2
     for key in ["train/il", "val/action_mse", *EXTRA[name]]:

@@ -121,10 +121,6 @@ class ForceVLAModel(Pi05):
     def batch_keys(self) -> tuple[str, ...]:
         return (*super().batch_keys, "tactile")
 
-    def noise_shape(self, batch_size: int) -> tuple[int, int, int]:
-        c = self.backbone.config
-        return (batch_size, c.action_horizon, c.max_action_dim)
-
     # ------------------------------------------------------------------ fusion
     def fuse(self, prefix_out: torch.Tensor, tactile: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """prefix_out (B, Np, W_vlm), tactile maps -> the fused tokens added to the H expert outputs (B, H, W_exp)."""

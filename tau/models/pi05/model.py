@@ -127,9 +127,13 @@ class Pi05(BaseModel):
             extra_prefix=self.extra_prefix(batch),
         )
 
+    def noise_shape(self, batch_size: int) -> tuple[int, int, int]:
+        """The flow's noise over the padded action width: (B, H, A32)."""
+        c = self.backbone.config
+        return (batch_size, c.action_horizon, c.max_action_dim)
+
     def sample_noise_and_time(self, batch_size: int, generator: torch.Generator):
         """ε ~ N(0, I) over the padded width (B, H, A32) and t ~ Beta(1.5, 1) (B,) (`tau.backbone.flow`)."""
-        cfg = self.backbone.config
         device = generator.device
-        noise = torch.randn((batch_size, cfg.action_horizon, cfg.max_action_dim), generator=generator, device=device)
+        noise = torch.randn(self.noise_shape(batch_size), generator=generator, device=device)
         return noise, sample_time(batch_size, device, generator=generator)

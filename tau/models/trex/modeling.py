@@ -162,10 +162,6 @@ class TRexModel(Pi05):
             keys += ["future_images", "future_is_pad"]
         return tuple(keys)
 
-    def noise_shape(self, batch_size: int) -> tuple[int, int, int]:
-        c = self.backbone.config
-        return (batch_size, c.action_horizon, c.max_action_dim)
-
     @property
     def streams(self) -> list:
         pwe = self.backbone.paligemma_with_expert
