@@ -1,4 +1,4 @@
-"""Every model of Table 1 side by side: parameter counts (tiny, small, pi05 — pi05 built on the meta
+"""Every model of Table 1 side by side (π0, π0.5, τ, the three baselines): parameter counts (tiny, small, pi05 — pi05 built on the meta
 device, nothing allocated) and the train-step and inference time at tiny and small, as ratios to
 π0.5 measured in one run (the models interleaved round-robin so machine noise hits all alike).
 
@@ -19,13 +19,15 @@ from pathlib import Path
 
 import torch
 
-from tau.backbone import SIZES
+from tau.backbone import SIZES, Pi05Config
 from tau.model import TauConfig, TauModel
 from tau.models import (
     ForceFlowConfig,
     ForceFlowModel,
     ForceVLAConfig,
     ForceVLAModel,
+    Pi0,
+    Pi0ModelConfig,
     Pi05,
     Pi05ModelConfig,
     TRexConfig,
@@ -42,6 +44,7 @@ STATS = {
 }
 MODELS = {
     "pi05": (Pi05, Pi05ModelConfig),
+    "pi0": (Pi0, Pi0ModelConfig),
     "tau": (TauModel, TauConfig),
     "forcevla": (ForceVLAModel, ForceVLAConfig),
     "forceflow": (ForceFlowModel, ForceFlowConfig),
@@ -49,9 +52,19 @@ MODELS = {
 }
 
 
+def backbone_config(name: str, size: str) -> Pi05Config:
+    """The size in the model's architecture: π0 at tiny / small is that size with π0's architecture (as the
+    studies run it), π0 at `pi05` the reference π0 (`SIZES["pi0"]`: the same widths, 48 prompt tokens)."""
+    if Pi0 is not MODELS[name][0]:
+        return SIZES[size]
+    if size == "pi05":
+        return SIZES["pi0"]
+    return Pi05Config.from_size(size, arch="pi0", state_encoding="suffix")
+
+
 def make(name: str, size: str) -> torch.nn.Module:
     cls, config = MODELS[name]
-    return cls(config(backbone=SIZES[size]))
+    return cls(config(backbone=backbone_config(name, size)))
 
 
 def build(name: str, size: str) -> torch.nn.Module:
@@ -67,7 +80,8 @@ def backbone_params(model: torch.nn.Module) -> int:
 
 
 def parameter_counts(sizes: list[str]) -> dict:
-    """{size: {model: {"total", "beyond_pi05_backbone"}}}; pi05 on the meta device."""
+    """{size: {model: {"total", "beyond_pi05_backbone"}}}; pi05 on the meta device. π0's backbone is its own
+    (π0's), so its "beyond" is 0: compare its total with π0.5's."""
     out = {}
     for size in sizes:
         out[size] = {}
