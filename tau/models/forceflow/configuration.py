@@ -27,8 +27,9 @@ class ForceFlowConfig:
     mlp_ratio, dropout: DiT MLP width ratio and dropout (ours: 4, 0.0).
     image_encoder: timm model name (paper: ResNet-18, one per view). image_weights: a local
         safetensors file of timm weights for it (None = random init; nothing is downloaded).
-    image_feature_dim: per-view image feature (paper: 256). state_feature_dim: the pose+gripper MLP
-        output per frame (paper: 64). tactile_feature_dim: the tactile-history MLP output (paper: 128).
+    image_feature_dim: per-view image feature (paper: 256). state_feature_dim: the state MLP's output
+        per frame (paper: 64, on pose + gripper; here on the τ sample's 8-D joint state: 7 joint
+        positions + gripper width). tactile_feature_dim: the tactile-history MLP output (paper: 128).
     obs_frames: image/state frames (paper: 2). The τ sample has one frame; with 2 the batch must
         carry `image_history` {camera: (B, 2, 3, R, R)} and `state_history` (B, 2, S), oldest first.
     tactile_history: tactile-summary steps in the condition (paper: 10 force samples). The τ sample

@@ -9,6 +9,9 @@ embedding, 20 Euler steps at inference, min-max normalization; each step predict
 plus the next contact forces under one flow loss; the predicted forces are logged, not executed.
 
 Adaptation (each an entry of the README's interpretations table):
+- pose + gripper -> the τ sample's proprioception: the 8-D joint state (7 joint positions + gripper
+  width) is the global condition's state input, and the flow predicts the data's 8-D action chunk
+  (7 joint targets + gripper), the same actions as every Table 1 row; the τ sample carries no pose.
 - force -> the per-sensor pseudo-wrench of the tactile maps (`forcevla/pseudo_wrench.py`),
   6 per sensor; the force history -> a history of these summaries (the τ sample has only the
   current frame: a 1-step history unless the batch carries `tactile_history`).

@@ -3,8 +3,9 @@
 ForceVLA feeds a 6-D wrench (force/torque sensor) and ForceFlow a 10-step force history; our
 sensors give two maps [normal, shear_x, shear_y] instead. The adaptation (ours, following the
 baselines' "total normal, total shear, centre of pressure, torsion") computes, per sensor, on the
-maps as the DataModule normalizes them (normal ÷ its q99 over contact pixels, each shear channel
-÷ its own q99, no shift: 0 = no contact):
+maps as the DataModule normalizes them (normal ÷ its q99 over contact pixels; by default both shear
+channels ÷ one shared scale, the q99 of the shear magnitude, so the shear direction is kept —
+`data.shear_norm=shared`; `per_channel` divides each by its own q99; no shift: 0 = no contact):
 
     F_n        = mean_p n_p                                   total normal force
     F_x, F_y   = mean_p sx_p,  mean_p sy_p                    total shear force
