@@ -4,7 +4,10 @@
    any data work: a wrong type or value, a missing or unreadable checkpoint, or a checkpoint of
    another size fails in seconds, naming the key or file.
 2. Builds data, model (whatever `model._target_` names), callbacks, loggers and trainer; passes the
-   data statistics into the model; fits (resuming when asked), validates.
+   data statistics into the model; fits (resuming when asked), validates. With `backbone.init=DIR`
+   the checkpoint's norm stats are checked against the data's state / action dims once the
+   DataModule is set up, before the model is built (`NormStatsDimError` names the key and both
+   widths); matching stats are reported, and training normalizes with the data set's own statistics.
 3. Always closes the loggers: "success", or "failed" when anything raised.
 
 Returns the metrics so sweeps can optimize `optimized_metric`.
@@ -172,6 +175,24 @@ def build_datamodule(cfg: DictConfig):
     return dm
 
 
+def check_init_norm_stats(spec: dict, dm) -> str | None:
+    """`backbone.init=DIR`: the checkpoint's norm stats against the data's state / action dims, before the
+    model is built (NormStatsDimError names the key and both widths); the start-up message, None without init.
+    Matching stats are not applied: training normalizes with the data set's own statistics."""
+    backbone = spec.get("backbone")
+    init = backbone.get("init") if isinstance(backbone, dict) else None
+    if not init:
+        return None
+    from datamodules.stats import NORM_KEYS
+    from tau.checkpoints import check_init_norm_stats as check
+
+    dims = {key: dm.normalizer.dim(key) for key in NORM_KEYS}
+    heads = (backbone.get("vision") or {}).get("num_heads")
+    message = check(init, dims, vision_num_heads=heads)
+    log.info("%s", message)
+    return message
+
+
 def build_module(cfg: DictConfig, checked: dict, dm):
     """The LightningModule with the data statistics it must carry (saved in its hyper-parameters)."""
     from tau.module import TauModule, data_stats, dataset_record
@@ -228,6 +249,7 @@ def train(cfg: DictConfig) -> tuple[dict, dict]:
         for lg in loggers:
             lg.log_hyperparams({"config": resolved})
         dm = build_datamodule(cfg)
+        check_init_norm_stats(checked["model"], dm)
         module = build_module(cfg, checked, dm)
         estimate = training_memory_estimate(module.model, int(cfg.data.batch_size))
         if estimate is not None:

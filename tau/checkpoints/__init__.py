@@ -27,6 +27,7 @@ from tau.checkpoints.errors import (
 from tau.checkpoints.init import (
     backbone_config_for_init,
     build_backbone,
+    check_init_norm_stats,
     init_backbone,
     init_tau,
     refill_vision_copies,
@@ -67,6 +68,7 @@ __all__ = [
     "apply_precision",
     "backbone_config_for_init",
     "build_backbone",
+    "check_init_norm_stats",
     "check_model_keys",
     "check_norm_stats_dims",
     "convert",

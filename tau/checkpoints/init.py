@@ -21,6 +21,12 @@ which re-fills both from the loaded tower.
 
 Weights load only when training: a model rebuilt for inference (`training=False`) gets its weights
 from its own checkpoint, and its saved backbone config already holds the checkpoint's conventions.
+
+Norm stats: `check_init_norm_stats(DIR, dims)` (called by `tau.train.train` once the DataModule knows
+the data's dims, before the model is built) raises `NormStatsDimError` naming the key and both widths
+when the checkpoint's stats (openpi `assets/<id>/norm_stats.json`, LeRobot's normalizer, the τ
+layout's q01 / q99) were computed for other dims. Matching stats are reported, not applied: training
+normalizes with the data set's own statistics (the DataModule's quantile normalizer).
 """
 
 from __future__ import annotations
@@ -33,7 +39,9 @@ from torch import nn
 
 from tau.backbone import Pi05Config, Pi05Model, build_model
 from tau.backbone.finetune import apply_finetune
+from tau.checkpoints.errors import NormStatsDimError
 from tau.checkpoints.load import LoadReport, load_weights, read_checkpoint
+from tau.checkpoints.norm_stats import check_norm_stats_dims, stats_summary
 
 TRAINED_WITH = ("loss_over_padded_dims", "state_encoding", "pad_state_in_prompt", "max_token_len")
 ARCHITECTURE = ("arch", "vision", "vlm", "expert", "image_size", "vocab_size", "max_action_dim")
@@ -66,6 +74,35 @@ def backbone_config_for_init(path: str | Path, config: Pi05Config, conventions: 
             stacklevel=2,
         )
     return dataclasses.replace(config, **{k: new for k, (_, new) in replaced.items()})
+
+
+def check_init_norm_stats(path: str | Path, dims: dict[str, int], vision_num_heads: int | None = None) -> str:
+    """Check the checkpoint's norm stats against the data's dims; returns the start-up message.
+
+    dims: the data set's width per normalized key (`{"observation.state": 8, "action": 8}`).
+    Raises NormStatsDimError naming the key, the checkpoint's width and the data's width. No tensor is read.
+    """
+    info = read_checkpoint(path, vision_num_heads=vision_num_heads)
+    data = ", ".join(f"{k}: {int(v)} dims" for k, v in dims.items())
+    if not info.norm_stats:
+        return (
+            f"backbone.init={path}: the checkpoint carries no norm stats; "
+            f"training normalizes with the data set's own statistics ({data})"
+        )
+    asset = f", asset {info.asset_id!r}" if info.asset_id else ""
+    source = f"backbone.init={path} ({info.layout} layout{asset})"
+    try:
+        check_norm_stats_dims(info.norm_stats, dims, source=source)
+    except NormStatsDimError as err:
+        raise NormStatsDimError(
+            f"{err} (the weights were trained on data of other dims; checked before training: "
+            "train on data of the checkpoint's dims, or start from a copy of the checkpoint without its stats "
+            "to fine-tune deliberately on another robot)"
+        ) from None
+    return (
+        f"{source}: its norm stats fit the data ({data}; {stats_summary(info.norm_stats)}); they are carried and "
+        "reported, not applied: training normalizes with the data set's own statistics"
+    )
 
 
 def build_backbone(config: Pi05Config, *, training: bool = True) -> Pi05Model:
