@@ -43,9 +43,11 @@ class RecordConfig:
     episodes: with leader=scripted, record this many successful episodes and exit (0 = interactive).
     max_take_s: stop and save a take after this long (0 = never); tail_s: scripted takes go on this
         long after the task succeeded.
-    deadman: auto (off for the scripted leader, hold otherwise) | hold | toggle | off.
+    deadman: auto (off for the scripted leader, hold otherwise) | hold | toggle | off. The enable
+        control is on the live page only: view=false needs deadman=off (scripted leaders only).
     velocity_fraction, max_mismatch_rad: SafetyConfig.
-    view, port: the live page (port 0 = any free port).
+    view, port: the live page (port 0 = any free port); it holds the enable control and the keyboard
+        leader's keys, so the command line refuses view=false with the deadman on or leader=keyboard.
     gello_port, gello_calibration: the Dynamixel leader arm. franka_ip: the robot.
     realsense: camera=serial list; tactile_sdk: sensor=serial list (robot=franka).
     latency: stream=seconds list written to meta.json (e.g. cameras/front=0.03).
@@ -121,6 +123,21 @@ def parse_pairs(text: str, what: str) -> dict[str, str]:
             raise ValueError(f"RecordConfig.{what}={text!r}: expected name=value pairs separated by commas")
         out[key] = value
     return out
+
+
+def check_operator_controls(cfg: RecordConfig) -> None:
+    """The command line's operator needs a way to move the robot: the enable (deadman) control and the
+    keyboard leader's keys exist only on the live page, so view=false with either is refused at start
+    (a program that builds the session itself calls `Session.enable` / `KeyboardTwist.set_keys`)."""
+    if cfg.view:
+        return
+    if cfg.deadman_mode != "off":
+        raise ValueError(
+            f"view=false leaves no enable control (deadman={cfg.deadman_mode} is held on the live page only), "
+            "so the robot could never move: use view=true, or deadman=off (scripted leaders only)"
+        )
+    if cfg.leader == "keyboard":
+        raise ValueError("view=false leaves leader=keyboard no keys (they are read on the live page): use view=true")
 
 
 # ------------------------------------------------------------------------------------ building
@@ -268,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         cfg = parse_kv(RecordConfig, sys.argv[1:] if argv is None else argv)
+        check_operator_controls(cfg)
         session, keyboard, samplers = build_session(cfg)
     except (ValueError, MissingDependencyError, DeviceError, SessionError, CalibrationError) as err:
         print(f"error: {err}", file=sys.stderr)

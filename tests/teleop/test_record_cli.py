@@ -23,6 +23,22 @@ def test_options_are_validated_with_clear_errors(tmp_path, capsys):
     assert not out.exists()  # nothing is created for a command that fails its checks
 
 
+def test_view_false_with_the_enable_on_the_page_only_is_refused_at_start(tmp_path, capsys):
+    """The deadman and the keyboard's keys live on the live page: without it the robot could never move."""
+    out = tmp_path / "raw"
+    cases = {
+        ("leader=keyboard",): "view=false leaves no enable control (deadman=hold",
+        ("leader=spacemouse",): "use view=true, or deadman=off (scripted leaders only)",
+        ("leader=gello", "gello_calibration=cal.json", "deadman=toggle"): "deadman=toggle is held on the live page",
+        ("leader=scripted", "deadman=hold"): "view=false leaves no enable control",
+        ("leader=keyboard", "deadman=off"): "leader=keyboard no keys",
+    }
+    for args, message in cases.items():
+        assert main([f"out={out}", "view=false", *args]) == 2, args
+        assert message in capsys.readouterr().err, args
+    assert not out.exists()  # refused before any device is opened or directory created
+
+
 def test_hardware_without_its_package_fails_naming_the_install(tmp_path, capsys, monkeypatch):
     import sys
 
