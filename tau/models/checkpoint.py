@@ -7,7 +7,9 @@ checkpoint: `checkpoints/step_XXXXXX/` and `checkpoints/last/`):
     config.json         {"format": "tau-inference-checkpoint", "format_version": 1,
                          "model": {"_target_": "<dotted class>", ...its config dataclass as plain data},
                          "training_only": [prefixes left out of the weights],
-                         "processor": null | Processor.to_dict() (the shared processor, when it exists),
+                         "processor": Processor.to_dict() (`tau/processor.py`: the training data's
+                                      transforms the policy runs) | null (none given, e.g. `convert --to tau`:
+                                      `tau.policy` builds it from "stats"),
                          "stats": {"norm_stats": Normalizer.to_dict(), "action_mean": [A],
                                    "tactile_scale": [3], "cbar_per_offset": [...]} | null,
                          "dataset": {"root": str, "sim_env": TacAura-Sim env record | null} | null,

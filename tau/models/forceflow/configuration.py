@@ -33,7 +33,7 @@ class ForceFlowConfig:
         carry `image_history` {camera: (B, 2, 3, R, R)} and `state_history` (B, 2, S), oldest first.
     tactile_history: tactile-summary steps in the condition (paper: 10 force samples). The τ sample
         has the current frame only (1, the default); with more the batch must carry
-        `tactile_history` (B, T, 2, 3, R, R) ending at t.
+        `tactile_history` (B, T, S, C, R, R) ending at t (S, C = `tau.sensors.NUM_SENSORS`, `NUM_CHANNELS`).
     predict_summary: also predict the next tactile summary per step (paper: the next contact
         forces), trained where the data has it: token h predicts the summary at t+h+1, supervised
         for h+1 in `summary_offsets` (the data's future offsets); logged, never executed.

@@ -27,7 +27,8 @@ Adaptation (each an entry of the README's interpretations table):
   the min-max range with the data statistics and maps sampled actions back.
 
 Legend: B batch, H horizon, a action dims, D = a (+ 12 summary dims), F frames, V views (2),
-T tactile-history steps, S sensors, W d_model.
+T tactile-history steps, S sensors, C tactile channels (S, C = `tau.sensors.NUM_SENSORS`,
+`NUM_CHANNELS`), W d_model.
 """
 
 from __future__ import annotations
@@ -293,7 +294,7 @@ class ForceFlowModel(BaseModel):
         """(B, T, 12): the pseudo-wrench of both sensors at the last T steps."""
         if self.config.tactile_history == 1:
             check_tactile(batch["tactile"])
-            maps = batch["tactile"][:, None]  # (B, 1, 2, 3, R, R)
+            maps = batch["tactile"][:, None]  # (B, 1, S, C, R, R)
         else:
             maps = _check_history(batch["tactile_history"], self.config.tactile_history, "tactile_history")
         return pseudo_wrench(maps, self.config.torsion_about).flatten(2)  # (B, T, 12)
@@ -327,10 +328,11 @@ class ForceFlowModel(BaseModel):
         mask = (~batch["action_is_pad"])[..., None].expand_as(x).to(x.dtype)  # (B, H, a)
         if not self.config.predict_summary:
             return x, mask
-        future = batch["future_tactile"]  # (B, K, 2, 3, R, R)
+        future = batch["future_tactile"]  # (B, K, S, C, R, R)
         if future.ndim != 6 or future.shape[1] != len(self.summary_steps):
+            s, c = sensors.NUM_SENSORS, sensors.NUM_CHANNELS
             raise ValueError(
-                f"future_tactile must be (B, K={len(self.summary_steps)}, 2, 3, R, R) for summary_offsets="
+                f"future_tactile must be (B, K={len(self.summary_steps)}, {s}, {c}, R, R) for summary_offsets="
                 f"{self.config.summary_offsets}; got {tuple(future.shape)}"
             )
         b = x.shape[0]

@@ -24,7 +24,8 @@ class TRexConfig(Pi05ModelConfig):
         train.py does not run, and a tokenizer must not silently stay random.
     vqvae_path: safetensors file written by `tau.models.trex.vqvae` (tokenizer=vqvae only).
     window: tactile-window length in frames (paper: 16). The τ sample has the current frame only
-        (1, the default); longer windows need `tactile_history` (B, window, 2, 3, R, R) in the batch.
+        (1, the default); longer windows need `tactile_history` (B, window, S, C, R, R) in the batch
+        (S, C = `tau.sensors.NUM_SENSORS`, `NUM_CHANNELS`).
     deformation_channels: channels of the deformation maps before the token MLP (paper: 128).
     expert_init: the tactile expert stream starts as a "copy" of the action expert (default, ours:
         with pretrained π0.5 it starts from a trained expert) or "random" (fresh Gemma init).

@@ -111,10 +111,11 @@ class TactileTokenizer(nn.Module):
         return self.code_proj(codes.to(self.code_proj.weight.dtype))
 
     def forward(self, maps: torch.Tensor, window_maps: torch.Tensor) -> torch.Tensor:
-        """maps (B, 2, 3, R, R) at t; window_maps (B, L, 2, 3, R, R) ending at t -> tokens (B, Nt, W)."""
+        """maps (B, S, C, R, R) at t; window_maps (B, L, S, C, R, R) ending at t -> tokens (B, Nt, W)
+        (S, C = `tau.sensors.NUM_SENSORS`, `NUM_CHANNELS`)."""
         b = maps.shape[0]
         wrench = pseudo_wrench(window_maps, self.config.torsion_about).to(maps.dtype)  # (B, L, 2, 6)
-        fingers = maps.flatten(0, 1)  # (B*2, 3, R, R): one encoder for both fingers
+        fingers = maps.flatten(0, 1)  # (B*S, C, R, R): one encoder for every finger
         tokens = [
             self.window_tokens(wrench.transpose(1, 2).flatten(0, 1)),  # (B*2, K, W)
             self.force_proj(wrench[:, -1].flatten(0, 1))[:, None],  # (B*2, 1, W)
@@ -177,12 +178,13 @@ class TRexModel(Pi05):
         maps = batch["tactile"]
         check_tactile(maps)
         if self.config.window == 1:
-            window = maps[:, None]  # (B, 1, 2, 3, R, R)
+            window = maps[:, None]  # (B, 1, S, C, R, R)
         else:
             window = batch["tactile_history"]
             if window.ndim != 6 or window.shape[1] != self.config.window:
+                s, c = sensors.NUM_SENSORS, sensors.NUM_CHANNELS
                 raise ValueError(
-                    f"tactile_history must be (B, window={self.config.window}, 2, 3, R, R) ending at t; "
+                    f"tactile_history must be (B, window={self.config.window}, {s}, {c}, R, R) ending at t; "
                     f"got {tuple(window.shape)}"
                 )
         if drop and self.config.tactile_dropout > 0:

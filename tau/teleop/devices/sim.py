@@ -1,11 +1,12 @@
 """The simulated FR3 in TacAura-Sim as the follower (the default), with its cameras and pads.
 
-The env's model, tactile sensor and task are reused as they are (``tau.sim.env.TacAuraEnv``); the
-follower advances the physics itself, one control period per tick (4 physics steps of 2.5 ms at
-100 Hz), ramping the joint targets across the period like ``TacAuraEnv.step`` ramps across its
-10 Hz step. ``TacAuraEnv.step`` is not used because at control rates above the tactile rate
-(40 Hz) its per-step tactile counter never fires; here the tactile sensor is updated every 10th
-physics step of a global count (40 Hz), and each frame is pushed to its stream with the host time.
+The env (``tau.sim.env.TacAuraEnv``) is driven through ``TacAuraEnv.advance``, the substep loop its
+own 10 Hz ``step`` runs: each tick advances one control period (4 physics steps of 2.5 ms at
+100 Hz; up to ``MAX_CATCH_UP_PERIODS`` after a host stall), ramping the joint targets across it.
+The tactile sensor, the task's dynamics and the stages advance on the env's physics-step clock
+since reset (every 10th step: 40 Hz), whatever the control rate; each tactile frame is pushed to
+its stream with the host time (``advance``'s ``on_tactile``). ``step`` itself is not called: it
+always spans the env's 10 Hz period and builds an observation; the cameras render in their own threads.
 
 Threads: the control loop steps the physics under ``lock``; each camera recorder renders in its
 own thread with its own renderer (an EGL context per thread) and holds the lock only while the
