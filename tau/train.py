@@ -183,6 +183,10 @@ def check_init_norm_stats(spec: dict, dm) -> str | None:
     init = backbone.get("init") if isinstance(backbone, dict) else None
     if not init:
         return None
+    if backbone.get("init_norm_stats") == "ignore":
+        message = f"backbone.init={init}: its norm stats are not checked (backbone.init_norm_stats=ignore)"
+        log.info("%s", message)
+        return message
     from datamodules.stats import NORM_KEYS
     from tau.checkpoints import check_init_norm_stats as check
 

@@ -105,6 +105,7 @@ class GemmaSpec:
 
 GEMMA_PROJECTIONS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 INIT_CONVENTIONS = ("checkpoint", "config")
+INIT_NORM_STATS = ("check", "ignore")
 
 
 @dataclass
@@ -189,6 +190,9 @@ class Pi05Config:
         init_strict: a checkpoint that lacks, adds or reshapes a tensor is an error (False: load
             anyway and list what stays random).
         init_conventions: "checkpoint" or "config": whose loss / state / prompt conventions win.
+        init_norm_stats: "check" (default): the checkpoint's norm stats must have the data's state /
+            action widths, checked at start-up; "ignore": fine-tune deliberately on a robot of other
+            dims (training always normalizes with the data set's own statistics).
         finetune: LoRA and freezing switches (`FinetuneConfig`).
     """
 
@@ -216,6 +220,7 @@ class Pi05Config:
     init: str | None = None
     init_strict: bool = True
     init_conventions: str = "checkpoint"
+    init_norm_stats: str = "check"
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
     size_name: str = field(default="custom", compare=False)
 
@@ -257,6 +262,8 @@ class Pi05Config:
             raise ValueError(
                 f"Pi05Config.init_conventions={self.init_conventions!r}; expected one of {INIT_CONVENTIONS}"
             )
+        if self.init_norm_stats not in INIT_NORM_STATS:
+            raise ValueError(f"Pi05Config.init_norm_stats={self.init_norm_stats!r}; expected one of {INIT_NORM_STATS}")
         if self.tokenizer not in TOKENIZERS:
             raise ValueError(f"Pi05Config.tokenizer={self.tokenizer!r}; expected one of {TOKENIZERS}")
         if self.tokenizer == "byte" and self.vocab_size < BYTE_VOCAB_SIZE:

@@ -96,8 +96,8 @@ def check_init_norm_stats(path: str | Path, dims: dict[str, int], vision_num_hea
     except NormStatsDimError as err:
         raise NormStatsDimError(
             f"{err} (the weights were trained on data of other dims; checked before training: "
-            "train on data of the checkpoint's dims, or start from a copy of the checkpoint without its stats "
-            "to fine-tune deliberately on another robot)"
+            "train on data of the checkpoint's dims, or set backbone.init_norm_stats=ignore "
+            "to fine-tune deliberately on a robot of other dims)"
         ) from None
     return (
         f"{source}: its norm stats fit the data ({data}; {stats_summary(info.norm_stats)}); they are carried and "

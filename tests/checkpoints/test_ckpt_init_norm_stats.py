@@ -62,7 +62,22 @@ def test_stats_of_other_dims_stop_training_before_the_model_is_built(
     message = str(err.value)
     assert f"statistics for {key!r} have {width} dims but the data has {dim}" in message
     assert "openpi layout" in message and "other_robot" in message and str(ckpt) in message
+    assert "backbone.init_norm_stats=ignore" in message
     assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_ignore_fine_tunes_deliberately_on_data_of_other_dims(tmp_path, data_root, caplog):
+    ckpt = _openpi_checkpoint(tmp_path / "ckpt", tmp_path, data_root, STATE_DIM, ACTION_DIM + 2)
+    cfg = compose_train([f"backbone.init={ckpt}", "backbone.init_norm_stats=ignore", *RUN], tmp_path / "run", data_root)
+    with caplog.at_level(logging.INFO, logger="tau.train"):
+        _, objects = tau.train.train(cfg)
+    assert objects["trainer"].global_step == 1
+    assert any("not checked (backbone.init_norm_stats=ignore)" in r.getMessage() for r in caplog.records)
+
+
+def test_init_norm_stats_takes_check_or_ignore(tmp_path, data_root):
+    with pytest.raises(Exception, match="init_norm_stats"):
+        check_train_config(compose_train(["backbone.init_norm_stats=skip"], tmp_path / "c", data_root))
 
 
 def test_stats_of_the_data_s_dims_are_reported_and_training_runs(tmp_path, data_root, caplog):
