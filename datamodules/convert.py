@@ -33,7 +33,8 @@ written; 1 bad input, a refused OUT_DIR, or no episode converted (nothing writte
 ``--strict-max-gap-fraction`` (everything is reported, nothing written).
 
 The output depends only on the inputs and the options (no wall-clock values), so a rerun with
-``--overwrite`` reproduces the data and meta files byte for byte. An existing OUT_DIR is refused
+``--overwrite`` reproduces the data and meta files byte for byte, but for the image statistics in
+``meta/stats.json``, which are computed on the decoded videos (README: Videos). An existing OUT_DIR is refused
 without ``--overwrite``; with it, only an empty directory or a τ data set (the writer's rule,
 ``datamodules.format.why_not_replaceable``) is replaced, never a folder holding anything else.
 """

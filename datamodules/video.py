@@ -94,8 +94,9 @@ def _zero_row_padding(frame) -> None:
     """Zero the bytes past each row's end in an 8-bit planar frame (its `line_size` exceeds the width).
 
     FFmpeg leaves that alignment padding uninitialized and libx264 reads it: the same frames encoded
-    twice gave different streams (and decoded pixels 1-8 levels apart) from run to run. Zeroed, a data
-    set's videos are reproducible byte for byte (tests/data/test_video.py).
+    twice gave different streams (and decoded pixels 1-8 levels apart) from run to run. Zeroed, the
+    same frames encode to the same bytes in a fresh process (tests/data/test_video.py; README: Videos
+    for the rare difference seen in long-lived processes).
     """
     for plane in frame.planes:
         rows = np.frombuffer(plane, dtype=np.uint8).reshape(-1, plane.line_size)  # (rows, line_size), a view

@@ -81,8 +81,22 @@ def test_rerun_is_byte_identical_and_refuses_without_overwrite(raw, tmp_path):
     after = {p.relative_to(out): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
     assert before.keys() == after.keys()
     for rel in before:
-        if rel.suffix in (".parquet", ".json"):
+        if rel.as_posix() == "meta/stats.json":
+            assert_stats_equal_but_images_close(json.loads(before[rel]), json.loads(after[rel]))
+        elif rel.suffix in (".parquet", ".json"):
             assert before[rel] == after[rel], rel
+
+
+def assert_stats_equal_but_images_close(a: dict, b: dict) -> None:
+    """stats.json of two writes of the same frames: equal, but the image statistics, which are computed on
+    the decoded videos, only close (README: Videos)."""
+    assert a.keys() == b.keys()
+    for key in a:
+        if key.startswith("observation.images."):
+            for name in a[key]:
+                np.testing.assert_allclose(a[key][name], b[key][name], atol=0.02, err_msg=f"{key} {name}")
+        else:
+            assert a[key] == b[key], key
 
 
 def test_gap_over_threshold_rejects_with_reason(tmp_path):
@@ -524,25 +538,45 @@ def test_overwrite_replaces_only_a_tau_dataset(tmp_path):
     assert LeRobotDataset(empty).num_episodes == 1
 
 
-def test_writer_reads_spooled_frames_back_in_chunks_without_changing_the_data(tmp_path):
+def test_writer_reads_spooled_frames_back_in_chunks_without_changing_the_data(tmp_path, monkeypatch):
     """The writer buffers frames on disk and flushes them in chunks: one frame per chunk (many row
-    groups) gives the same frames, videos and stats as one chunk per episode."""
+    groups) gives the same frames, the same frames handed to the video encoder, and the same stats
+    as one chunk per episode. The encoded videos themselves are compared in tests/data/test_video.py
+    (in a long test session libx264's output for the same input has differed, README: Videos)."""
     import pyarrow.parquet as pq
 
+    from datamodules import video
     from datamodules.format import WriterConfig
     from datamodules.testing import write_tiny_dataset
 
+    encoded: dict[str, list[bytes]] = {}
+    append = video.VideoFileWriter.append
+
+    def spy(self, frames):  # (T, H, W, 3) uint8: what the encoder is given
+        encoded.setdefault(str(self.path.relative_to(self.path.parents[2])), []).append(frames.tobytes())
+        return append(self, frames)
+
+    monkeypatch.setattr(video.VideoFileWriter, "append", spy)
     whole = write_tiny_dataset(tmp_path / "whole")
+    given_whole, encoded = encoded, {}
     chunked = write_tiny_dataset(tmp_path / "chunked", config=WriterConfig(flush_mb=1e-6))
+    assert given_whole.keys() == encoded.keys() and len(given_whole) == 3
+    for file, frames in given_whole.items():
+        assert b"".join(frames) == b"".join(encoded[file]), file
     assert pq.ParquetFile(chunked / "data/chunk-000/file-000.parquet").num_row_groups == 12 + 9 + 15 + 10
     a, b = LeRobotDataset(whole), LeRobotDataset(chunked)
     for ep in range(a.num_episodes):
         fa, fb = a.episode_frames(ep), b.episode_frames(ep)
         for key in fa:
-            np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
-    assert (whole / "meta/stats.json").read_text() == (chunked / "meta/stats.json").read_text()
+            if key.startswith("observation.images."):  # lossy h264 of the same frames
+                np.testing.assert_allclose(fa[key], fb[key], atol=16, err_msg=key)
+            else:
+                np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)
+    assert_stats_equal_but_images_close(
+        *(json.loads((root / "meta/stats.json").read_text()) for root in (whole, chunked))
+    )
     episodes = "meta/episodes/chunk-000/file-000.parquet"
-    assert pq.read_table(whole / episodes).equals(pq.read_table(chunked / episodes))
+    assert pq.read_table(whole / episodes).equals(pq.read_table(chunked / episodes))  # stats of the given frames
 
 
 def test_writer_keeps_no_part_of_a_refused_frame(tmp_path):
