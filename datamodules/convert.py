@@ -42,8 +42,6 @@ without ``--overwrite``; with it, only an empty directory or a τ data set (the 
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 from collections import Counter
@@ -53,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from datamodules.errors import DataError, DatasetExistsError, EmptyEpisodeError, SchemaError
+from datamodules.format.io import write_json
 from datamodules.format.writer import why_not_replaceable
 from datamodules.raw import (
     ACTION_DIM,
@@ -339,15 +338,6 @@ def check_output(config: ConvertConfig) -> None:
         raise DatasetExistsError(f"--overwrite replaces only a τ data set or an empty directory, and {why}", file=out)
 
 
-def write_json_atomic(path: Path, obj: object) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    with open(tmp, "w") as fh:
-        fh.write(json.dumps(obj, indent=2) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 # ----------------------------------------------------------------------------- the run
 class Conversion:
     """One run: scan every episode, then convert the good ones into one writer."""
@@ -471,7 +461,7 @@ class Conversion:
             self.writer.abort()
             raise StrictModeError(report)
         self.writer.finalize()
-        write_json_atomic(self.config.out_dir / PROVENANCE, self.provenance(reports))
+        write_json(self.config.out_dir / PROVENANCE, self.provenance(reports))
         return report
 
     def provenance(self, reports: list[EpisodeReport]) -> dict:

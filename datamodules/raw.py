@@ -666,12 +666,9 @@ def add_to_task_table(raw_dir: str | Path, entries: Mapping[str, str]) -> Path:
     merged = {**table, **entries}
     if path.is_file() and merged == table:
         return path
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    with open(tmp, "w") as fh:
-        fh.write(json.dumps(merged, indent=1) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    from datamodules.format.io import write_json
+
+    write_json(path, merged)
     return path
 
 
