@@ -120,3 +120,54 @@ def test_episode_chunks_cover_the_episode_and_keep_validating(tiny_copy):
     pq.write_table(table.set_column(table.schema.get_field_index("timestamp"), "timestamp", pa.array(ts)), path)
     with pytest.raises(TimestampError, match=r"episode=2 \| frame=4"):
         list(LeRobotDataset(tiny_copy).episode_chunks(2, ["observation.state"], max_rows=4))
+
+
+def _write_tactile_episode(root, frames: int, hw: tuple[int, int]) -> int:
+    """One episode of large tactile maps through the writer and its finalize statistics pass (chunks of
+    3 rows, row groups of ~1 MB); returns tracemalloc's peak over the whole write."""
+    import tracemalloc
+
+    from datamodules.format import DatasetWriter, WriterConfig, tau_features
+    from datamodules.stats import StatsMetaWriter
+
+    rng = np.random.default_rng(0)
+    base = rng.uniform(-0.5, 1.0, size=(3, *hw)).astype(np.float16)  # normal < 0 somewhere: no contact there
+    features = tau_features({"front": (16, 16)}, tactile_shape=(3, *hw), stage=False)
+    tracemalloc.start()
+    try:
+        writer = DatasetWriter.create(
+            root,
+            fps=10,
+            features=features,
+            config=WriterConfig(flush_mb=1.0, episode_stats_mb=1.0),
+            meta_writer=StatsMetaWriter(StatsConfig(chunk_mb=2.0)),
+        )
+        for t in range(frames):
+            maps = np.roll(base, t, axis=-1) * np.float16(1 + t % 7)  # (3, H, W), changing frame to frame
+            frame = {TACT[0]: maps, TACT[1]: -maps, "observation.state": np.full(8, t, np.float32)}
+            frame.update(
+                {"action": np.full(8, -t, np.float32), "observation.images.front": np.zeros((16, 16, 3), np.uint8)}
+            )
+            writer.add_frame(frame, task="press")
+        writer.save_episode()
+        writer.finalize()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_writer_memory_with_large_tactile_maps_does_not_grow_with_episode_length(tmp_path):
+    """The writer's per-episode stats and the finalize statistics pass (stats.json, tau_stats.json) read
+    the tactile columns in bounded chunks: a 4x longer episode of 3x96x128 maps needs about the same
+    memory. A pass that read an episode's tactile columns whole (float64 units, ~0.6 MB per frame for
+    the two sensors) would add ~100 MB here."""
+    hw = (96, 128)
+    _write_tactile_episode(tmp_path / "warmup", 30, hw)  # imports and caches outside the comparison
+    short = _write_tactile_episode(tmp_path / "short", 60, hw)
+    long = _write_tactile_episode(tmp_path / "long", 240, hw)
+    long_tactile_bytes = 240 * 2 * 3 * hw[0] * hw[1] * 2  # the long episode's float16 maps, both sensors
+    assert long - short < 0.1 * long_tactile_bytes, (short, long)
+    assert long < 0.75 * long_tactile_bytes, long  # a whole-episode float64 read alone is 4x these bytes
+    ds = LeRobotDataset(tmp_path / "long")
+    assert ds.num_frames == 240 and ds.tau_stats["contact_pixels"] > 0
+    assert ds.stats[TACT[0]]["count"] == [240]
