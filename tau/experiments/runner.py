@@ -208,8 +208,10 @@ def base_checkpoint(cfg: RunConfig, name: str = "pi05_base") -> Path:
 
 def base_choice(cfg: RunConfig, name: str) -> str:
     """What RunConfig says about base `name`: "" (the base study's), "none" or a directory."""
-    if name != "pi0_base" or cfg.base_pi0:
-        return cfg.base_pi0 if name == "pi0_base" else cfg.base
+    if name != "pi0_base":
+        return cfg.base
+    if cfg.base_pi0:
+        return cfg.base_pi0
     if cfg.base not in ("", "none"):
         raise ValueError(
             f"base={cfg.base} is a π0.5 base, which the π0 row cannot start from (its backbone is π0's): "

@@ -3,8 +3,7 @@
 Each row names the experiment that trains it (`python train.py experiment=<name> ...`, a file in
 conf/experiment/), the overrides that make the row, and the paper's stage-wise success rates (%)
 per task (Grasp/Align/Insertion for the insertion tasks, Pick/Contact/Stamp|Wipe for the others;
-"Avg." = the mean of the final-stage rates). A row whose model this code base does not have yet
-has `experiment=None` and says why.
+"Avg." = the mean of the final-stage rates).
 """
 
 from __future__ import annotations
@@ -17,11 +16,10 @@ TASKS = ("plug_insertion", "usb_insertion", "stamp_press", "whiteboard_erasing")
 @dataclass(frozen=True)
 class Row:
     label: str  # as printed in the paper
-    experiment: str | None  # conf/experiment/<experiment>.yaml
+    experiment: str  # conf/experiment/<experiment>.yaml
     overrides: tuple[str, ...]  # train.py overrides that make the row
     paper: dict[str, tuple[int, int, int]]  # task -> stage success rates (%), paper Table 1
     paper_avg: float
-    note: str = ""
 
     def __post_init__(self) -> None:
         finals = [self.paper[t][2] for t in TASKS]
@@ -29,9 +27,8 @@ class Row:
             raise ValueError(f"{self.label}: Avg. {self.paper_avg} is not the mean of the final stages {finals}")
 
 
-def _row(label, experiment, paper, avg, note=""):
-    overrides = () if experiment is None else (f"experiment={experiment}",)
-    return Row(label, experiment, overrides, dict(zip(TASKS, paper)), avg, note)
+def _row(label, experiment, paper, avg):
+    return Row(label, experiment, (f"experiment={experiment}",), dict(zip(TASKS, paper)), avg)
 
 
 # Paper Table 1 (success rates over 20 trials per task).
