@@ -42,10 +42,21 @@ def view_cameras(view: str) -> list[str]:
     return list(VIEWS[view])
 
 
+def dart_suffix(dart_std: float) -> str:
+    """data.generator.dart_std -> the cache directory's suffix: "" without DART noise (the sets collected
+    before the switch keep their names), "-dart<std>" with it."""
+    std = float(dart_std)
+    if std < 0:
+        raise ValueError(f"data.generator.dart_std={dart_std}: expected >= 0 (rad)")
+    return f"-dart{std:g}" if std else ""
+
+
 def register_resolvers() -> None:
     """Idempotent; called by train.py / eval.py and by tests before a config is resolved."""
     if not OmegaConf.has_resolver("tau_view_cameras"):
         OmegaConf.register_new_resolver("tau_view_cameras", view_cameras)
+    if not OmegaConf.has_resolver("tau_dart_suffix"):
+        OmegaConf.register_new_resolver("tau_dart_suffix", dart_suffix)
 
 
 # ------------------------------------------------------------------------------------ typed build

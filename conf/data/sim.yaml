@@ -12,6 +12,8 @@ generator:
   episodes_per_task: 10
   seed: 0
   image_size: ${backbone.image_size}
+  # DART execution noise (rad; 0 = off): tau.sim.experts.ExpertConfig.dart_std, README "Recovery data"
+  dart_std: 0.0
 cameras: [front, side, wrist]
 target_cameras: ${tau_view_cameras:${ssl.view}}
 image_size: ${backbone.image_size}

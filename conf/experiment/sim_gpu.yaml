@@ -13,7 +13,7 @@ tags: [sim_gpu]
 backbone:
   image_size: 224
 data:
-  root: ${paths.cache_dir}/sim-${data.generator.camera_preset}-${data.generator.randomization}-${backbone.image_size}px-${data.generator.episodes_per_task}ep-${data.generator.variant}
+  root: ${paths.cache_dir}/sim-${data.generator.camera_preset}-${data.generator.randomization}-${backbone.image_size}px-${data.generator.episodes_per_task}ep-${data.generator.variant}${tau_dart_suffix:${data.generator.dart_std}}
   generator:
     episodes_per_task: 100
     camera_preset: close

@@ -14,7 +14,7 @@ backbone:
   image_size: 96
 data:
   # one cached set per collection setting (re-collected only when these change)
-  root: ${paths.cache_dir}/sim-${data.generator.camera_preset}-${data.generator.randomization}-${backbone.image_size}px-${data.generator.episodes_per_task}ep-${data.generator.variant}
+  root: ${paths.cache_dir}/sim-${data.generator.camera_preset}-${data.generator.randomization}-${backbone.image_size}px-${data.generator.episodes_per_task}ep-${data.generator.variant}${tau_dart_suffix:${data.generator.dart_std}}
   generator:
     episodes_per_task: 100           # the paper's 100 demonstrations per task
     camera_preset: close

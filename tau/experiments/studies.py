@@ -126,6 +126,10 @@ GENERALIZATION = Study(
     },
 )
 
+# DART execution noise of the ladder's recovery-data rows (rad; ours: rung 3b, `python -m tau.sim.bc`, measured
+# it, results/sim/ladder/notes.md)
+DART = "data.generator.dart_std=0.01"
+
 # The learnability ladder's trained rungs (issue 14; rungs 1-2, the experts and the replay, are
 # `python -m tau.sim.ladder`): each row changes one lever of the recipe, trained from scratch, one seed.
 LADDER = Study(
@@ -151,6 +155,10 @@ LADDER = Study(
         Row("pi05_50demos", "5: π0.5, 50 demos/task", ("ablation=no_tactile", "data.generator.episodes_per_task=50")),
         Row("pi05_cpu_size", "7: π0.5, the cpu size (~5M)", ("ablation=no_tactile", "backbone=cpu")),
         Row("tau_96px", "τ-Wrist at the recipe, from scratch", ("model=tau", "ablation=full", "ssl.view=wrist")),
+        # recovery data: the demonstrations collected with DART execution noise (tau.sim.experts.ExpertConfig)
+        Row("pi05_dart", "4: π0.5 (vision), DART demonstrations (0.01 rad)", ("ablation=no_tactile", DART)),
+        Row("tau_dart", "τ-Wrist, DART demonstrations (0.01 rad)", ("model=tau", "ablation=full", "ssl.view=wrist", DART)),
+        Row("privileged_dart", "3: the privileged head, DART demonstrations (0.01 rad)", ("model=privileged", DART)),
     ),
     uses_base=False,
 )

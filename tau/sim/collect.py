@@ -86,6 +86,9 @@ class CollectConfig:
     randomization: wide | moderate placement ranges; camera_preset: standard | close (EnvConfig).
         Both are stored in meta/tau_sim.json ("env"), so evaluation can render what training saw.
     tail_steps: frames kept after the final stage is reached.
+    dart_std: DART execution noise (rad, `ExpertConfig.dart_std`; 0 = off, the default): the env executes
+        the expert's joint targets plus a correlated perturbation, the set records the expert's targets.
+        Episodes the perturbation makes fail are not kept, as every failed episode.
     raw: write raw multi-rate recordings instead of the 10 Hz data set.
     workers: rollout processes (the result does not depend on it).
     """
@@ -102,6 +105,7 @@ class CollectConfig:
     camera_preset: str = "standard"
     expert_noise: bool = True
     tail_steps: int = 3
+    dart_std: float = 0.0
     raw: bool = False
     overwrite: bool = False
     workers: int = 1
@@ -111,6 +115,8 @@ class CollectConfig:
             raise ValueError("CollectConfig.out: give an output directory (out=DIR)")
         if self.episodes < 1:
             raise ValueError(f"CollectConfig.episodes={self.episodes}; expected >= 1")
+        if self.dart_std < 0:
+            raise ValueError(f"CollectConfig.dart_std={self.dart_std}; expected >= 0 (rad; 0 = no execution noise)")
         bad = [v for v in self.variants if v not in VARIANTS]
         if bad or not self.variants or len(set(self.variants)) != len(self.variants):
             raise ValueError(f"CollectConfig.variant={self.variant!r}; expected distinct values of {VARIANTS}")
@@ -121,6 +127,10 @@ class CollectConfig:
     @property
     def tasks(self) -> tuple[str, ...]:
         return parse_tasks(self.task)
+
+    @property
+    def expert_config(self) -> ExpertConfig:
+        return ExpertConfig(noise=self.expert_noise, dart_std=self.dart_std)  # validates dart_std
 
     @property
     def variants(self) -> tuple[str, ...]:
@@ -204,14 +214,19 @@ def records_privileged(env_cfgs: list[EnvConfig]) -> bool:
 
 
 def rollout(env: TacAuraEnv, seed: int, expert_cfg: ExpertConfig, tail_steps: int = 3) -> tuple[list[dict], dict]:
-    """One expert episode; returns (frames [{obs, action, stage, privileged}], last info)."""
+    """One expert episode; returns (frames [{obs, action, stage, privileged}], last info).
+
+    `action` is the expert's label; with expert_cfg.dart_std > 0 the env executes the label plus the
+    expert's DART perturbation of the joint targets (`Expert.execution_noise`)."""
     obs = env.reset(seed)
     expert = make_expert(env, expert_cfg, seed)
     frames, stage, tail, info = [], 0, 0, {"success": False}
     for _ in range(env.max_steps):
         action = expert.act()
         frames.append({"obs": obs, "action": action, "stage": stage, "privileged": privileged_vector(env)})
-        obs, info = env.step(action)
+        executed = action.copy()
+        executed[:7] += expert.execution_noise().astype(np.float32)
+        obs, info = env.step(executed)
         stage = info["stage"]
         if info["success"]:
             tail += 1
@@ -242,14 +257,14 @@ _WORKER_ENVS: dict = {}
 def _rollout_records(args: tuple, env: TacAuraEnv | None = None) -> tuple[int, list[dict], dict]:
     """One seed -> (seed, frame records, info); a worker process builds its env once per config (the
     task's spec travels with the arguments, so a spawned worker knows tasks registered at run time)."""
-    env_cfg, seed, noise, tail, spec = args
+    env_cfg, seed, expert_cfg, tail, spec = args
     if spec.name not in task_names():
         register_task(spec)
     if env is None:
         env = _WORKER_ENVS.get(env_cfg)
         if env is None:
             env = _WORKER_ENVS[env_cfg] = TacAuraEnv(env_cfg)
-    frames, info = rollout(env, seed, ExpertConfig(noise=noise), tail)
+    frames, info = rollout(env, seed, expert_cfg, tail)
     records = [_frame_record(f, env_cfg.cameras) for f in frames] if info["success"] else []
     return seed, records, {"success": info["success"], "latent": info["latent"]}
 
@@ -262,7 +277,7 @@ def _episodes_in_seed_order(env_cfg: EnvConfig, cfg: CollectConfig):
         env = TacAuraEnv(env_cfg)
         try:
             for seed in seeds:
-                yield _rollout_records((env_cfg, seed, cfg.expert_noise, cfg.tail_steps, get_task(env_cfg.task)), env)
+                yield _rollout_records((env_cfg, seed, cfg.expert_config, cfg.tail_steps, get_task(env_cfg.task)), env)
         finally:
             env.close()
         return
@@ -272,7 +287,7 @@ def _episodes_in_seed_order(env_cfg: EnvConfig, cfg: CollectConfig):
     with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=mp.get_context("spawn")) as pool:
         while True:
             spec = get_task(env_cfg.task)
-            batch = [(env_cfg, next(seeds), cfg.expert_noise, cfg.tail_steps, spec) for _ in range(2 * cfg.workers)]
+            batch = [(env_cfg, next(seeds), cfg.expert_config, cfg.tail_steps, spec) for _ in range(2 * cfg.workers)]
             yield from pool.map(_rollout_records, batch)
 
 
@@ -458,12 +473,14 @@ def collect_raw(cfg: CollectConfig) -> Path:
             tried += 1
             rec = RawRecorder(env, np.random.default_rng(10_000 + seed), env_cams)
             env.reset(seed)
-            expert = make_expert(env, ExpertConfig(noise=cfg.expert_noise), seed)
+            expert = make_expert(env, cfg.expert_config, seed)
             env.substep_hook = rec
             tail, info = 0, {"success": False}
             for _ in range(env.max_steps):
-                rec.action = expert.act()
-                _, info = env.step(rec.action)
+                rec.action = expert.act()  # the label; the env executes it plus any DART perturbation
+                executed = rec.action.copy()
+                executed[:7] += expert.execution_noise().astype(np.float32)
+                _, info = env.step(executed)
                 tail += info["success"]
                 if tail > cfg.tail_steps or expert.done:
                     break
@@ -538,10 +555,11 @@ def ensure_dataset(
     randomization: str = "wide",
     camera_preset: str = "standard",
     workers: int = 1,
+    dart_std: float = 0.0,
 ) -> Path:
     """The embedded default data set: collected once, reused while its parameters match.
 
-    variant, randomization, camera_preset: CollectConfig's (the studies' data sets, tau/experiments);
+    variant, randomization, camera_preset, dart_std: CollectConfig's (the studies' data sets, tau/experiments);
     workers: rollout processes (the data set does not depend on it).
 
     The parameters and `SIM_VERSION` are stored in meta/tau_sim.json (fields added to CollectConfig
@@ -564,6 +582,7 @@ def ensure_dataset(
         camera_preset=camera_preset,
         overwrite=True,
         workers=workers,
+        dart_std=dart_std,
     )
     record = _read_record(root)
     if record is not None and _same_collection(record, cfg):

@@ -50,7 +50,7 @@ import numpy as np
 from tau.sim.gl import use_headless_gl
 from tau.sim.registry import VARIANTS, get_task, parse_tasks
 
-POLICIES = ("auto", "ckpt", "expert", "expert_blind", "replay", "zero", "remote")
+POLICIES = ("auto", "ckpt", "expert", "expert_blind", "replay", "zero", "remote", "bc")
 ENSEMBLES = ("none", "act")
 # ACT's temporal-ensembling weight exponent m in w_i = exp(-m * i), i = 0 the oldest prediction
 # (Zhao et al. 2023, "Learning Fine-Grained Bimanual Manipulation with Low-Cost Hardware", Sec. III-C;
@@ -69,7 +69,8 @@ class EvalConfig:
         ws://HOST:PORT: tau.serve.client.RemotePolicy). expert: the privileged scripted expert;
         expert_blind: the same without touch (insertion keeps the pre-slip in-hand pose, press/wipe use a
         fixed depth); replay: the expert's actions recorded on a twin env from the same seed, returned as
-        chunks of `horizon` from the query step (what a perfect imitation of the data would predict).
+        chunks of `horizon` from the query step (what a perfect imitation of the data would predict);
+        bc: the privileged MLP regressor of ladder rung 3b at `ckpt` (`python -m tau.sim.bc`).
     expert_noise: the experts' noise (ExpertConfig) for expert, expert_blind and the replay's recording
         (data sets are collected with it on).
     horizon: chunk length H of the replay policy (a checkpoint predicts its own H).
@@ -115,8 +116,8 @@ class EvalConfig:
     def __post_init__(self):
         if self.policy not in POLICIES:
             raise ValueError(f"EvalConfig.policy={self.policy!r}; expected one of {POLICIES}")
-        if self.policy == "ckpt" and not self.ckpt:
-            raise ValueError("EvalConfig: policy=ckpt needs ckpt=PATH")
+        if self.policy in ("ckpt", "bc") and not self.ckpt:
+            raise ValueError(f"EvalConfig: policy={self.policy} needs ckpt=PATH")
         if self.policy == "remote" and not self.url:
             raise ValueError("EvalConfig: policy=remote needs url=ws://HOST:PORT (a `python -m tau.serve` server)")
         if self.variant not in VARIANTS:
@@ -333,6 +334,10 @@ class _CkptPolicy:
 def build_policy(cfg: EvalConfig):
     if cfg.policy == "ckpt":
         return _CkptPolicy(cfg.ckpt, cfg.device, cfg.trust_pickle)
+    if cfg.policy == "bc":
+        from tau.sim.bc import BCPolicy
+
+        return BCPolicy(cfg.ckpt)
     if cfg.policy == "remote":
         from tau.serve.client import RemotePolicy
 
@@ -412,7 +417,7 @@ def env_options(cfg: EvalConfig, policy) -> dict[str, str]:
 
 def _worker(job: dict) -> list[dict]:
     use_headless_gl()  # a spawned worker: before mujoco is first imported
-    if job["cfg"]["policy"] == "ckpt":  # one thread per worker process (the privileged policies need no torch)
+    if job["cfg"]["policy"] in ("ckpt", "bc"):  # one thread per worker process (the experts need no torch)
         import torch
 
         torch.set_num_threads(1)

@@ -30,6 +30,14 @@ class ExpertConfig:
     noise: master switch; waypoint_std (m) on free-space waypoints, joint_std (rad) per step away
         from contact, speed_jitter relative, timing_jitter extra random wait steps (0..n).
     speed: free-space TCP speed (m/s); slow_speed near contact.
+    dart_std: DART-style execution noise (Laskey et al. 2017, "DART: Noise Injection for Robust
+        Imitation Learning"; ours: 0 = off, the default): the std (rad) of a perturbation added to the
+        7 joint targets the env *executes*, while the data set records the expert's own target as the
+        label. The expert keeps steering from its own commanded pose and re-reads the object state, so
+        the labels show how to return to its path from states off it: the recovery data a policy needs
+        once its own errors compound. The perturbation is an AR(1) process per joint,
+        e_t = dart_rho e_{t-1} + sqrt(1 - dart_rho^2) dart_std xi_t (stationary std dart_std),
+        scaled by dart_near_contact while the expert is near contact (grasp descent, insertion, pressing).
     """
 
     noise: bool = True
@@ -39,6 +47,16 @@ class ExpertConfig:
     timing_jitter: int = 2
     speed: float = 0.25
     slow_speed: float = 0.03
+    dart_std: float = 0.0
+    dart_rho: float = 0.9
+    dart_near_contact: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.dart_std < 0 or not 0 <= self.dart_rho < 1 or not 0 <= self.dart_near_contact <= 1:
+            raise ValueError(
+                f"ExpertConfig: dart_std={self.dart_std} must be >= 0, dart_rho={self.dart_rho} in [0, 1) and "
+                f"dart_near_contact={self.dart_near_contact} in [0, 1]"
+            )
 
 
 Pose = tuple[np.ndarray, np.ndarray, float]
@@ -78,6 +96,7 @@ class Expert:
         self.corr = np.zeros(3)
         self.plan: Iterator[Pose] = self.script()
         self.done = False
+        self.dart_state: np.ndarray | None = None  # the AR(1) execution noise (7,), see ExpertConfig
 
     # ---- primitives -------------------------------------------------------------------------
     def priv(self) -> dict:
@@ -154,6 +173,19 @@ class Expert:
 
     def script(self) -> Iterator[Pose]:
         raise NotImplementedError
+
+    def execution_noise(self) -> np.ndarray:
+        """The DART perturbation (7,) of the joint targets executed this step (zeros when dart_std = 0);
+        call once per step, after `act()` (whose return value stays the label)."""
+        c = self.cfg
+        if not c.dart_std:
+            return np.zeros(7)
+        if self.dart_state is None:
+            self.dart_state = c.dart_std * self.rng.standard_normal(7)  # start in the stationary law
+        else:
+            xi = self.rng.standard_normal(7)
+            self.dart_state = c.dart_rho * self.dart_state + math.sqrt(1 - c.dart_rho**2) * c.dart_std * xi
+        return self.dart_state * (c.dart_near_contact if self.near_contact else 1.0)
 
     def grasped(self) -> None:
         """Called once the fingers have closed on the object, before the lift (a hook for subclasses)."""
