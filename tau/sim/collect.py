@@ -291,6 +291,13 @@ def _episodes_in_seed_order(env_cfg: EnvConfig, cfg: CollectConfig):
             yield from pool.map(_rollout_records, batch)
 
 
+def failure_budget(cfg: CollectConfig) -> int:
+    """Failed seeds a task may have before collection stops as broken: half the episodes asked for, or
+    twice as many with DART noise (ours: at dart_std 0.01 about half of the insertion episodes fail,
+    measured by `python -m tau.sim.bc`; the perturbation, not the expert, makes them fail)."""
+    return max(5, 2 * cfg.episodes if cfg.dart_std else cfg.episodes // 2)
+
+
 def collect(cfg: CollectConfig) -> Path:
     """Write the data set (or raw recordings); returns its path."""
     if cfg.raw:
@@ -351,9 +358,10 @@ def collect(cfg: CollectConfig) -> Path:
                     failed.append(seed)
                 if kept == cfg.episodes:
                     break
-                if len(failed) > max(5, cfg.episodes // 2):
+                if len(failed) > failure_budget(cfg):
                     raise RuntimeError(
-                        f"collect {task} ({variant}): the expert failed on seeds {failed}; more than half of the attempts"
+                        f"collect {task} ({variant}): the expert failed on seeds {failed}, more than "
+                        f"{failure_budget(cfg)} for {cfg.episodes} episodes (dart_std={cfg.dart_std})"
                     )
             log["failed_seeds"][task if len(cfg.variants) == 1 else f"{task}/{variant}"] = failed
         return writer.finalize(extra_meta={SIM_RECORD: log})  # the record is part of the atomic write
