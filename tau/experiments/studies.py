@@ -157,7 +157,11 @@ LADDER = Study(
         Row("tau_96px", "τ-Wrist at the recipe, from scratch", ("model=tau", "ablation=full", "ssl.view=wrist")),
         # recovery data: the demonstrations collected with DART execution noise (tau.sim.experts.ExpertConfig)
         Row("pi05_dart", "4: π0.5 (vision), DART demonstrations (0.01 rad)", ("ablation=no_tactile", DART)),
-        Row("tau_dart", "τ-Wrist, DART demonstrations (0.01 rad)", ("model=tau", "ablation=full", "ssl.view=wrist", DART)),
+        Row(
+            "tau_dart",
+            "τ-Wrist, DART demonstrations (0.01 rad)",
+            ("model=tau", "ablation=full", "ssl.view=wrist", DART),
+        ),
         Row("privileged_dart", "3: the privileged head, DART demonstrations (0.01 rad)", ("model=privileged", DART)),
     ),
     uses_base=False,

@@ -74,13 +74,19 @@ class BCConfig:
         counts = dict(episodes=self.episodes, steps=self.steps, batch=self.batch, hidden=self.hidden)
         counts.update(depth=self.depth, horizon=self.horizon, trials=self.trials)
         if min(counts.values()) < 1 or self.lr <= 0 or self.dart_std < 0 or not 0 <= self.dart_rho < 1:
-            raise ValueError(f"BCConfig: {counts} must be >= 1, lr={self.lr} > 0, dart_std={self.dart_std} >= 0, "
-                             f"dart_rho={self.dart_rho} in [0, 1)")
+            raise ValueError(
+                f"BCConfig: {counts} must be >= 1, lr={self.lr} > 0, dart_std={self.dart_std} >= 0, "
+                f"dart_rho={self.dart_rho} in [0, 1)"
+            )
         parse_tasks(self.tasks)  # unknown tasks fail here
 
     @property
     def weights_dir(self) -> Path:
         return Path(self.ckpt_dir or f"outputs/bc/{self.name}")
+
+    @property
+    def results_dir(self) -> Path:
+        return Path(self.out) / self.name
 
 
 # ------------------------------------------------------------------------------------- data
@@ -100,7 +106,9 @@ def _collect_task(args: tuple) -> dict:
     kept, seed = 0, 0
     while kept < cfg.episodes:
         if seed >= 100 * cfg.episodes + 100:
-            raise RuntimeError(f"{task}: {kept} of {cfg.episodes} episodes succeeded in {seed} seeds (dart_std={cfg.dart_std})")
+            raise RuntimeError(
+                f"{task}: {kept} of {cfg.episodes} episodes succeeded in {seed} seeds (dart_std={cfg.dart_std})"
+            )
         frames, info = rollout(env, seed, expert_cfg)
         seed += 1
         if not info["success"]:
@@ -230,7 +238,9 @@ class BCPolicy:
         self.norm = {k: np.asarray(rec[k], np.float32) for k in ("x_mean", "x_std", "y_mean", "y_std")}
         in_dim, out_dim = len(self.norm["x_mean"]), len(self.norm["y_mean"])
         if out_dim != self.action_horizon * 8:
-            raise ValueError(f"{d / BC_FILE}: y_mean has {out_dim} values; expected horizon x 8 = {self.action_horizon * 8}")
+            raise ValueError(
+                f"{d / BC_FILE}: y_mean has {out_dim} values; expected horizon x 8 = {self.action_horizon * 8}"
+            )
         self.net = make_mlp(in_dim, out_dim, int(c["hidden"]), int(c["depth"])).eval()
         self.net.load_state_dict(state, strict=True)  # a shape or key mismatch raises, naming the tensor
         self.torch = torch
@@ -260,13 +270,27 @@ def run(cfg: BCConfig, command: str) -> dict:
     t_collect = time.time() - t0
     net, norm, loss = train(cfg, data)
     t_train = time.time() - t0 - t_collect
-    meta = {"frames": int(len(data["action"])), "seeds_tried": data["seeds_tried"], "final_loss": loss,
-            "collect_s": round(t_collect, 1), "train_s": round(t_train, 1)}
+    meta = {
+        "frames": int(len(data["action"])),
+        "seeds_tried": data["seeds_tried"],
+        "final_loss": loss,
+        "collect_s": round(t_collect, 1),
+        "train_s": round(t_train, 1),
+    }
     ckpt = save(cfg, net, norm, meta)
     ecfg = EvalConfig(
-        policy="bc", ckpt=str(ckpt), tasks=cfg.tasks, trials=cfg.trials, replan_steps=cfg.replan_steps,
-        workers=cfg.workers, videos=0, randomization=cfg.randomization, camera_preset=cfg.camera_preset,
-        out=str(Path(cfg.out) / cfg.name), name=cfg.name, max_steps=cfg.max_steps,
+        policy="bc",
+        ckpt=str(ckpt),
+        tasks=cfg.tasks,
+        trials=cfg.trials,
+        replan_steps=cfg.replan_steps,
+        workers=cfg.workers,
+        videos=0,
+        randomization=cfg.randomization,
+        camera_preset=cfg.camera_preset,
+        out=str(cfg.results_dir),
+        name=cfg.name,
+        max_steps=cfg.max_steps,
     )
     result = evaluate(ecfg, command=command)
     result["bc"] = {**meta, "config": asdict(cfg), "wall_s": round(time.time() - t0, 1)}

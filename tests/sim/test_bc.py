@@ -1,0 +1,113 @@
+"""Ladder rung 3b (tau.sim.bc): the privileged MLP regressor, its data, checkpoint and evaluation."""
+
+import json
+
+import numpy as np
+import pytest
+
+
+def test_chunk_targets_pad_with_each_episodes_last_action():
+    from tau.sim.bc import chunk_targets
+
+    action = np.arange(5, dtype=np.float32)[:, None]  # (5, 1): episode 0 = frames 0-2, episode 1 = frames 3-4
+    chunks = chunk_targets(action, np.array([0, 0, 0, 1, 1]), horizon=3)  # (5, 3, 1)
+    assert chunks[..., 0].tolist() == [[0, 1, 2], [1, 2, 2], [2, 2, 2], [3, 4, 4], [4, 4, 4]]
+
+
+def test_features_squash_the_privileged_vector_and_append_the_task():
+    from tau.sim.bc import features
+
+    x = features(np.zeros((2, 8)), np.array([[np.e - 1, -(np.e - 1)], [0, 0]]), np.array([1, 0]), n_tasks=3)
+    assert x.shape == (2, 8 + 2 + 3) and x.dtype == np.float32
+    np.testing.assert_allclose(x[0, 8:10], [1.0, -1.0], rtol=1e-6)
+    assert x[0, 10:].tolist() == [0, 1, 0] and x[1, 10:].tolist() == [1, 0, 0]
+
+
+@pytest.mark.parametrize("kw", [dict(steps=0), dict(dart_std=-1.0), dict(lr=0.0), dict(tasks="stamp_pres")])
+def test_bc_config_refuses_bad_values(kw):
+    from tau.sim.bc import BCConfig
+
+    with pytest.raises(ValueError):
+        BCConfig(**kw)
+
+
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory):
+    """rung 3b end to end at toy scale: 1 demo per task, 40 steps, 1 trial of 12 steps."""
+    from tau.sim.bc import BCConfig, run
+
+    root = tmp_path_factory.mktemp("bc")
+    cfg = BCConfig(
+        tasks="stamp_press,usb_insertion",
+        episodes=1,
+        steps=40,
+        batch=16,
+        hidden=32,
+        depth=2,
+        dart_std=0.01,
+        trials=1,
+        max_steps=12,
+        workers=0,
+        name="bc_toy",
+        ckpt_dir=str(root / "ckpt"),
+        out=str(root / "results"),
+    )
+    return cfg, run(cfg, command="python -m tau.sim.bc run (test)")
+
+
+def test_run_writes_weights_and_results_beside_the_ladder(toy_run):
+    cfg, result = toy_run
+    assert result["name"] == "bc_toy"
+    assert sorted(p.name for p in cfg.weights_dir.iterdir()) == ["bc.json", "model.safetensors"]
+    saved = json.loads((cfg.results_dir / "results.json").read_text())
+    assert saved["name"] == "bc_toy" and list(saved["per_task"]) == ["stamp_press", "usb_insertion"]
+    assert saved["bc"]["config"]["dart_std"] == 0.01 and saved["bc"]["frames"] > 0
+    assert saved["provenance"]["command"].startswith("python -m tau.sim.bc")
+    assert all(len(t["stages"]) == 3 for t in saved["trials"])
+
+
+def test_policy_reloads_weights_only_and_predicts_the_trained_chunk(toy_run):
+    import torch
+
+    from tau.sim.bc import BCPolicy, features
+    from tau.sim.collect import privileged_vector
+    from tau.sim.env import EnvConfig, TacAuraEnv
+
+    cfg, _ = toy_run
+    policy = BCPolicy(cfg.weights_dir)
+    env = TacAuraEnv(EnvConfig(task="usb_insertion", cameras=()))
+    obs = env.reset(100_000)
+    policy.bind(env, 100_000)
+    chunk = policy.predict_action(obs)
+    assert chunk.shape == (cfg.horizon, 8) and np.all(np.isfinite(chunk))
+    x = features(obs["state"][None], privileged_vector(env)[None], np.array([1]), 2)
+    with torch.no_grad():
+        y = policy.net(torch.from_numpy((x - policy.norm["x_mean"]) / policy.norm["x_std"]))[0].numpy()
+    np.testing.assert_allclose(chunk.reshape(-1), y * policy.norm["y_std"] + policy.norm["y_mean"], rtol=1e-6)
+    with pytest.raises(ValueError, match="trained on tasks"):
+        policy.bind(TacAuraEnv(EnvConfig(task="plug_insertion", cameras=())), 0)
+
+
+def test_policy_refuses_a_directory_that_is_not_a_bc_checkpoint(tmp_path, toy_run):
+    from safetensors.torch import load_file, save_file
+
+    from tau.sim.bc import BCPolicy
+
+    with pytest.raises(ValueError, match="not a tau.sim.bc checkpoint"):
+        BCPolicy(tmp_path)
+    cfg, _ = toy_run
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "bc.json").write_text((cfg.weights_dir / "bc.json").read_text())
+    state = load_file(str(cfg.weights_dir / "model.safetensors"))
+    state["0.weight"] = state["0.weight"][:, :-1].contiguous()  # one input column short
+    save_file(state, str(bad / "model.safetensors"))
+    with pytest.raises(RuntimeError, match="0.weight"):
+        BCPolicy(bad)
+
+
+def test_eval_takes_policy_bc_and_needs_its_ckpt():
+    from tau.sim.evaluate import EvalConfig
+
+    with pytest.raises(ValueError, match="policy=bc needs ckpt"):
+        EvalConfig(policy="bc")
