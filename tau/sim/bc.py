@@ -23,7 +23,6 @@ table` lists it). The numbers are ours (ours: the sizes, the optimizer and the s
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
@@ -32,9 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tau.sim.bc_policy import BC_FILE, WEIGHTS_FILE, BCPolicy, features, make_mlp
 from tau.sim.registry import parse_tasks
-
-BC_FILE, WEIGHTS_FILE = "bc.json", "model.safetensors"
 
 
 @dataclass(frozen=True)
@@ -154,23 +152,7 @@ def chunk_targets(action: np.ndarray, episode: np.ndarray, horizon: int) -> np.n
     return action[np.minimum(idx, last[:, None])]
 
 
-def features(state: np.ndarray, privileged: np.ndarray, task: np.ndarray, n_tasks: int) -> np.ndarray:
-    """[state, sign(p) log(1 + |p|), task one-hot] (N, 8 + P + T), float32 (the privileged model's squash)."""
-    squashed = np.sign(privileged) * np.log1p(np.abs(privileged))
-    return np.concatenate([state, squashed, np.eye(n_tasks)[task]], axis=1).astype(np.float32)
-
-
 # ------------------------------------------------------------------------------------- model
-def make_mlp(in_dim: int, out_dim: int, hidden: int, depth: int):
-    from torch import nn
-
-    layers, width = [], in_dim
-    for _ in range(depth):
-        layers += [nn.Linear(width, hidden), nn.GELU()]
-        width = hidden
-    return nn.Sequential(*layers, nn.Linear(width, out_dim))
-
-
 def train(cfg: BCConfig, data: dict):
     """The MLP on normalized inputs and chunks; returns (net, normalization dict, final loss)."""
     import torch
@@ -215,49 +197,6 @@ def save(cfg: BCConfig, net, norm: dict, meta: dict) -> Path:
     record = {"config": asdict(cfg), "tasks": list(parse_tasks(cfg.tasks)), **{k: v.tolist() for k, v in norm.items()}}
     write_json(d / BC_FILE, {**record, **meta})
     return d
-
-
-class BCPolicy:
-    """`eval.py policy=bc ckpt=DIR`: the saved MLP behind the eval policy interface (reads the env's
-    privileged state, no image). Loads weights only (safetensors) and checks every shape."""
-
-    reads_images = False
-
-    def __init__(self, ckpt: str | Path):
-        import torch
-        from safetensors.torch import load_file
-
-        d = Path(ckpt)
-        try:
-            rec = json.loads((d / BC_FILE).read_text())
-            state = load_file(str(d / WEIGHTS_FILE))
-        except (OSError, ValueError) as e:
-            raise ValueError(f"{d}: not a tau.sim.bc checkpoint ({BC_FILE} + {WEIGHTS_FILE}): {e}") from e
-        c = rec["config"]
-        self.tasks, self.action_horizon = list(rec["tasks"]), int(c["horizon"])
-        self.norm = {k: np.asarray(rec[k], np.float32) for k in ("x_mean", "x_std", "y_mean", "y_std")}
-        in_dim, out_dim = len(self.norm["x_mean"]), len(self.norm["y_mean"])
-        if out_dim != self.action_horizon * 8:
-            raise ValueError(
-                f"{d / BC_FILE}: y_mean has {out_dim} values; expected horizon x 8 = {self.action_horizon * 8}"
-            )
-        self.net = make_mlp(in_dim, out_dim, int(c["hidden"]), int(c["depth"])).eval()
-        self.net.load_state_dict(state, strict=True)  # a shape or key mismatch raises, naming the tensor
-        self.torch = torch
-
-    def bind(self, env, seed: int) -> None:
-        if env.spec.name not in self.tasks:
-            raise ValueError(f"policy=bc was trained on tasks {self.tasks}; the env runs {env.spec.name!r}")
-        self.env, self.task = env, self.tasks.index(env.spec.name)
-
-    def predict_action(self, obs: dict) -> np.ndarray:
-        from tau.sim.collect import privileged_vector
-
-        state = np.asarray(obs["state"], np.float32)[None]  # (1, 8)
-        x = features(state, privileged_vector(self.env)[None], np.array([self.task]), len(self.tasks))  # (1, D)
-        with self.torch.no_grad():
-            y = self.net(self.torch.from_numpy((x - self.norm["x_mean"]) / self.norm["x_std"]))[0].numpy()
-        return (y * self.norm["y_std"] + self.norm["y_mean"]).reshape(self.action_horizon, 8)  # (H, 8)
 
 
 # ------------------------------------------------------------------------------------- run
@@ -313,4 +252,4 @@ if __name__ == "__main__":
     main()
 
 
-__all__ = ["BCConfig", "BCPolicy", "chunk_targets", "collect_privileged", "run", "train"]
+__all__ = ["BCConfig", "BCPolicy", "chunk_targets", "collect_privileged", "features", "run", "train"]

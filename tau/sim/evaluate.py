@@ -335,7 +335,7 @@ def build_policy(cfg: EvalConfig):
     if cfg.policy == "ckpt":
         return _CkptPolicy(cfg.ckpt, cfg.device, cfg.trust_pickle)
     if cfg.policy == "bc":
-        from tau.sim.bc import BCPolicy
+        from tau.sim.bc_policy import BCPolicy
 
         return BCPolicy(cfg.ckpt)
     if cfg.policy == "remote":

@@ -1,0 +1,73 @@
+"""The policy side of ladder rung 3b (`tau.sim.bc`): the MLP, its input features and `eval.py policy=bc`.
+
+Kept apart from tau/sim/bc.py (collection, training, the CLI), which imports the evaluation, so that
+the evaluation can build this policy without an import loop.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+BC_FILE, WEIGHTS_FILE = "bc.json", "model.safetensors"
+
+
+def features(state: np.ndarray, privileged: np.ndarray, task: np.ndarray, n_tasks: int) -> np.ndarray:
+    """[state, sign(p) log(1 + |p|), task one-hot] (N, 8 + P + T), float32 (the privileged model's squash)."""
+    squashed = np.sign(privileged) * np.log1p(np.abs(privileged))
+    return np.concatenate([state, squashed, np.eye(n_tasks)[task]], axis=1).astype(np.float32)
+
+
+def make_mlp(in_dim: int, out_dim: int, hidden: int, depth: int):
+    from torch import nn
+
+    layers, width = [], in_dim
+    for _ in range(depth):
+        layers += [nn.Linear(width, hidden), nn.GELU()]
+        width = hidden
+    return nn.Sequential(*layers, nn.Linear(width, out_dim))
+
+
+class BCPolicy:
+    """`eval.py policy=bc ckpt=DIR`: the saved MLP behind the eval policy interface (reads the env's
+    privileged state, no image). Loads weights only (safetensors) and checks every shape."""
+
+    reads_images = False
+
+    def __init__(self, ckpt: str | Path):
+        import torch
+        from safetensors.torch import load_file
+
+        d = Path(ckpt)
+        try:
+            rec = json.loads((d / BC_FILE).read_text())
+            state = load_file(str(d / WEIGHTS_FILE))
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{d}: not a tau.sim.bc checkpoint ({BC_FILE} + {WEIGHTS_FILE}): {e}") from e
+        c = rec["config"]
+        self.tasks, self.action_horizon = list(rec["tasks"]), int(c["horizon"])
+        self.norm = {k: np.asarray(rec[k], np.float32) for k in ("x_mean", "x_std", "y_mean", "y_std")}
+        in_dim, out_dim = len(self.norm["x_mean"]), len(self.norm["y_mean"])
+        if out_dim != self.action_horizon * 8:
+            raise ValueError(
+                f"{d / BC_FILE}: y_mean has {out_dim} values; expected horizon x 8 = {self.action_horizon * 8}"
+            )
+        self.net = make_mlp(in_dim, out_dim, int(c["hidden"]), int(c["depth"])).eval()
+        self.net.load_state_dict(state, strict=True)  # a shape or key mismatch raises, naming the tensor
+        self.torch = torch
+
+    def bind(self, env, seed: int) -> None:
+        if env.spec.name not in self.tasks:
+            raise ValueError(f"policy=bc was trained on tasks {self.tasks}; the env runs {env.spec.name!r}")
+        self.env, self.task = env, self.tasks.index(env.spec.name)
+
+    def predict_action(self, obs: dict) -> np.ndarray:
+        from tau.sim.collect import privileged_vector
+
+        state = np.asarray(obs["state"], np.float32)[None]  # (1, 8)
+        x = features(state, privileged_vector(self.env)[None], np.array([self.task]), len(self.tasks))  # (1, D)
+        with self.torch.no_grad():
+            y = self.net(self.torch.from_numpy((x - self.norm["x_mean"]) / self.norm["x_std"]))[0].numpy()
+        return (y * self.norm["y_std"] + self.norm["y_mean"]).reshape(self.action_horizon, 8)  # (H, 8)
