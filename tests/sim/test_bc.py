@@ -1,9 +1,14 @@
 """Ladder rung 3b (tau.sim.bc): the privileged MLP regressor, its data, checkpoint and evaluation."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_chunk_targets_pad_with_each_episodes_last_action():
@@ -33,11 +38,13 @@ def test_bc_config_refuses_bad_values(kw):
 
 @pytest.fixture(scope="module")
 def toy_run(tmp_path_factory):
-    """rung 3b end to end at toy scale: 1 demo per task, 40 steps, 1 trial of 12 steps."""
-    from tau.sim.bc import BCConfig, run
+    """rung 3b end to end at toy scale (1 demo per task, 40 steps, 1 trial of 12 steps), as the command
+    runs it: in its own process (an optimizer built in a process that has rendered through EGL/llvmpipe
+    imports triton, whose LLVM clashes with Mesa's and crashes; the command renders nothing)."""
+    from tau.sim.bc import BCConfig
 
     root = tmp_path_factory.mktemp("bc")
-    cfg = BCConfig(
+    args = dict(
         tasks="stamp_press,usb_insertion",
         episodes=1,
         steps=40,
@@ -52,7 +59,11 @@ def toy_run(tmp_path_factory):
         ckpt_dir=str(root / "ckpt"),
         out=str(root / "results"),
     )
-    return cfg, run(cfg, command="python -m tau.sim.bc run (test)")
+    cmd = [sys.executable, "-m", "tau.sim.bc", "run", *(f"{k}={v}" for k, v in args.items())]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    cfg = BCConfig(**args)
+    return cfg, json.loads((cfg.results_dir / "results.json").read_text())
 
 
 def test_run_writes_weights_and_results_beside_the_ladder(toy_run):
