@@ -10,6 +10,9 @@ Rungs (all on the held-out seeds 100000..100019, 20 trials per task, noise on as
   in-hand pose, the press/wipe experts press to a fixed depth. A policy without touch is bounded by it.
 - replay_k{1,5,10} (rung 2): the expert's recorded actions replayed open loop through the action
   interface, absolute joint targets, chunks of H = 10 re-planned every k steps: the interface's ceiling.
+- bc_expert_data, bc_dart (rung 3b, `python -m tau.sim.bc run name=bc_expert_data` and `... dart_std=0.01
+  name=bc_dart`): an MLP on the privileged object state trained to convergence, on the experts' data
+  and on data collected with DART execution noise (tau/sim/bc.py); listed here, run by their own command.
 `run` executes the commands in this process one after another (each is what `python eval.py ...`
 runs); `table` only reads the files, so committed results stay reproducible by their command.
 """
@@ -31,6 +34,10 @@ RUNGS: dict[str, str] = {
     "replay_k5": "policy=replay horizon=10 replan_steps=5 traces=false",
     "replay_k10": "policy=replay horizon=10 replan_steps=10 traces=false",
 }
+
+# Rung 3b (`python -m tau.sim.bc run ...`, its own command: it collects and trains before it evaluates);
+# `table` lists its results.json beside the rungs above, in this order.
+BC_RUNGS = ("bc_expert_data", "bc_dart")
 
 
 @dataclass(frozen=True)
@@ -68,7 +75,7 @@ def table(out: str | Path) -> str:
     results = [json.loads(p.read_text()) for p in sorted(out.glob("*/results.json"))]
     if not results:
         raise FileNotFoundError(f"no {out}/*/results.json; run `python -m tau.sim.ladder run` first")
-    order = {r: i for i, r in enumerate(RUNGS)}
+    order = {r: i for i, r in enumerate((*RUNGS, *BC_RUNGS))}
     results.sort(key=lambda r: (order.get(r["name"], len(order)), r["name"]))
     tasks = list(results[0]["per_task"])
     header = ["rung", *[results[0]["per_task"][t]["display"] for t in tasks], "avg", "wall_s", "command", "git_commit"]
@@ -82,7 +89,8 @@ def table(out: str | Path) -> str:
             n = v["n"]
             cells.append(" / ".join(f"{round(rate * n / 100)}" for rate in v["rates"]) + f" of {n}")
         prov = r.get("provenance", {})
-        row = [r["name"], *cells, f"{r['avg']:.1f}", str(prov.get("wall_s", "")), prov.get("command", "")]
+        wall = r["bc"]["wall_s"] if "bc" in r else prov.get("wall_s", "")  # rung 3b: collection + training + eval
+        row = [r["name"], *cells, f"{r['avg']:.1f}", str(wall), prov.get("command", "")]
         rows.append([*row, prov.get("git_commit", "")])
         md.append("| " + " | ".join(row[:-1]) + " |")
     md.append("")

@@ -273,10 +273,15 @@ def test_ladder_table_from_hand_made_results(tmp_path):
     ):
         (tmp_path / name).mkdir()
         (tmp_path / name / "results.json").write_text(json.dumps(result(name, rates, fails)))
+    (tmp_path / "bc_dart").mkdir()  # rung 3b: its wall time is collection + training + evaluation
+    (tmp_path / "bc_dart" / "results.json").write_text(
+        json.dumps({**result("bc_dart", [100.0, 100.0, 90.0], {"dropped": 2}), "bc": {"wall_s": 600.0}})
+    )
     md = table(tmp_path)
     lines = md.splitlines()
     assert lines[2].startswith("| expert | 20 / 20 / 20 of 20 | 100.0 | 12.5")  # rung order, not file order
     assert lines[3].startswith("| expert_blind | 20 / 15 / 7 of 20 | 35.0")
+    assert lines[4].startswith("| bc_dart | 20 / 20 / 18 of 20 | 90.0 | 600.0")
     assert "| expert_blind | no_contact 5, too_light 8 |" in md
     assert (tmp_path / "ladder.csv").read_text().splitlines()[0].startswith("rung,Stamp Press,avg,wall_s,command")
     assert rung_args("replay_k5", "R")[:3] == ["policy=replay", "horizon=10", "replan_steps=5"]
