@@ -86,6 +86,9 @@ class EvalConfig:
         privileged policies).
     traces: keep the tasks' time series (stamp force, wiping coverage, insertion depth) per trial.
     name: the model's row label (default: the policy or checkpoint name).
+    noise_scale: policy=ckpt only: the flow's starting noise is noise_scale * N(0, I) (ours; 1 = the
+        distribution it was trained from, as openpi samples; 0 = start from zero, a deterministic chunk
+        per observation), drawn from a generator seeded by the trial's seed.
     """
 
     ckpt: str = ""
@@ -112,12 +115,18 @@ class EvalConfig:
     name: str = ""
     max_steps: int = 0  # 0 = each task's default
     url: str = ""
+    noise_scale: float = 1.0
 
     def __post_init__(self):
         if self.policy not in POLICIES:
             raise ValueError(f"EvalConfig.policy={self.policy!r}; expected one of {POLICIES}")
         if self.policy in ("ckpt", "bc") and not self.ckpt:
             raise ValueError(f"EvalConfig: policy={self.policy} needs ckpt=PATH")
+        if self.noise_scale < 0 or (self.noise_scale != 1.0 and self.policy not in ("auto", "ckpt")):
+            raise ValueError(
+                f"EvalConfig.noise_scale={self.noise_scale}: expected >= 0, and only with policy=ckpt "
+                f"(a flow-matching checkpoint); got policy={self.policy}"
+            )
         if self.policy == "remote" and not self.url:
             raise ValueError("EvalConfig: policy=remote needs url=ws://HOST:PORT (a `python -m tau.serve` server)")
         if self.variant not in VARIANTS:
@@ -298,7 +307,7 @@ class _ZeroPolicy:
 
 
 class _CkptPolicy:
-    def __init__(self, ckpt: str, device: str, trust_pickle: bool = False):
+    def __init__(self, ckpt: str, device: str, trust_pickle: bool = False, noise_scale: float = 1.0):
         try:
             from tau.policy import load_policy
         except ImportError as e:
@@ -316,10 +325,23 @@ class _CkptPolicy:
         # an analysis model (model=privileged, ladder rung 3) reads the env's object state, and no image
         self.reads_privileged = "privileged" in getattr(self.policy, "input_keys", ())
         self.reads_images = bool(self.cameras) or not self.reads_privileged
+        self.noise_scale = noise_scale
 
     def bind(self, env, seed: int) -> None:
+        import torch
+
         self.policy.reset()
         self.env = env
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def noise(self):
+        """The flow's starting noise (1, H, A) at noise_scale, or None: the policy's own N(0, I)."""
+        if self.noise_scale == 1.0:
+            return None
+        import torch
+
+        shape = self.policy.model.noise_shape(1)
+        return self.noise_scale * torch.randn(shape, generator=self.generator).to(self.policy.device)
 
     def predict_action(self, obs: dict) -> np.ndarray:
         if self.cameras:
@@ -328,12 +350,12 @@ class _CkptPolicy:
             from tau.sim.collect import privileged_vector
 
             obs = {**obs, "privileged": privileged_vector(self.env)}
-        return np.asarray(self.policy.predict_action(obs), np.float32)
+        return np.asarray(self.policy.predict_action(obs, noise=self.noise()), np.float32)
 
 
 def build_policy(cfg: EvalConfig):
     if cfg.policy == "ckpt":
-        return _CkptPolicy(cfg.ckpt, cfg.device, cfg.trust_pickle)
+        return _CkptPolicy(cfg.ckpt, cfg.device, cfg.trust_pickle, cfg.noise_scale)
     if cfg.policy == "bc":
         from tau.sim.bc_policy import BCPolicy
 

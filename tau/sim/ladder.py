@@ -12,7 +12,8 @@ Rungs (all on the held-out seeds 100000..100019, 20 trials per task, noise on as
   interface, absolute joint targets, chunks of H = 10 re-planned every k steps: the interface's ceiling.
 - bc_expert_data, bc_dart (rung 3b, `python -m tau.sim.bc run name=bc_expert_data` and `... dart_std=0.01
   name=bc_dart`): an MLP on the privileged object state trained to convergence, on the experts' data
-  and on data collected with DART execution noise (tau/sim/bc.py); listed here, run by their own command.
+  and on data collected with DART execution noise (tau/sim/bc.py); bc_dart_recipe_budget: the same with
+  the CPU recipe's sample budget (3,000 steps at batch 8); listed here, run by their own command.
 `run` executes the commands in this process one after another (each is what `python eval.py ...`
 runs); `table` only reads the files, so committed results stay reproducible by their command.
 """
@@ -37,7 +38,7 @@ RUNGS: dict[str, str] = {
 
 # Rung 3b (`python -m tau.sim.bc run ...`, its own command: it collects and trains before it evaluates);
 # `table` lists its results.json beside the rungs above, in this order.
-BC_RUNGS = ("bc_expert_data", "bc_dart")
+BC_RUNGS = ("bc_expert_data", "bc_dart", "bc_dart_recipe_budget")
 
 
 @dataclass(frozen=True)

@@ -56,3 +56,33 @@ def test_remote_eval_in_worker_processes_equals_one_process(server, tmp_path):
     one = ev.evaluate(ev.EvalConfig(policy="remote", url=server.url, workers=0, out=str(tmp_path / "a"), **COMMON))
     two = ev.evaluate(ev.EvalConfig(policy="remote", url=server.url, workers=2, out=str(tmp_path / "b"), **COMMON))
     assert _outcomes(one) == _outcomes(two)
+
+
+def test_noise_scale_zero_gives_one_chunk_per_observation(tiny_ckpt, policy):
+    """eval's noise_scale: 0 starts the flow from zero (the same chunk whatever the trial's seed);
+    another scale multiplies the N(0, I) draw of a generator seeded by the trial."""
+    from tests.serve.conftest import raw_obs
+
+    obs = raw_obs(policy, seed=1, noise_seed=None)
+    obs["task"] = obs.pop("prompt")  # the simulator's observation names it "task"
+    chunks = []
+    for seed in (0, 1):
+        p = ev._CkptPolicy(str(tiny_ckpt), "cpu", noise_scale=0.0)
+        p.bind(None, seed)
+        chunks.append(p.predict_action(obs))
+    np.testing.assert_array_equal(chunks[0], chunks[1])
+    half, full = ev._CkptPolicy(str(tiny_ckpt), "cpu", noise_scale=0.5), ev._CkptPolicy(str(tiny_ckpt), "cpu")
+    half.bind(None, 3)
+    assert full.noise() is None  # scale 1: the policy's own sampling, unchanged
+    import torch
+
+    expected = 0.5 * torch.randn(half.policy.model.noise_shape(1), generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(half.noise(), expected)
+
+
+@pytest.mark.parametrize(
+    "kw", [dict(policy="expert", noise_scale=0.0), dict(policy="ckpt", ckpt="x", noise_scale=-1.0)]
+)
+def test_noise_scale_is_checked(kw):
+    with pytest.raises(ValueError, match="noise_scale"):
+        ev.EvalConfig(**kw)
