@@ -7,7 +7,7 @@ Rung 3 (`model=privileged`) gives π0.5's action head the object state; at the C
 frame less than once (3,000 steps at batch 8 over ~36k frames). This rung removes the head and the
 training budget from the question: a 3 x 512 MLP maps [state, privileged vector, task one-hot] to the
 whole chunk (H x 8, absolute joint targets, mean-squared error) and is trained for `steps` steps at
-batch 256 (20,000 steps = ~140 passes over the data, ~3 min here). What it still loses against the
+batch 256 (20,000 steps = ~130 passes over the data, ~3 min here alone). What it still loses against the
 expert is what the demonstrations lose: states the policy reaches but the expert never visited.
 `dart_std` collects the demonstrations with DART execution noise (`ExpertConfig.dart_std`): the env
 executes the expert's targets plus a correlated perturbation, the labels are the expert's own targets,
