@@ -111,6 +111,8 @@ def _collect_task(args: tuple) -> dict:
         seed += 1
         if not info["success"]:
             continue
+        if frames and frames[0]["privileged"] is None:
+            raise ValueError(f"task {task}: its privileged() names no target frame; rung 3b needs the object state")
         for f in frames:
             out["state"].append(f["obs"]["state"])
             out["privileged"].append(f["privileged"])

@@ -116,6 +116,14 @@ def test_a_toy_task_is_collected_and_evaluated_through_the_registry(tmp_path):
         get_task("lift_block")
 
 
+def test_rung_3b_refuses_a_task_without_the_object_state():
+    """The toy task names no target frame, so it records no privileged vector: `tau.sim.bc` says so."""
+    from tau.sim.bc import BCConfig, collect_privileged
+
+    with registered(TOY), pytest.raises(ValueError, match="lift_block.*object state"):
+        collect_privileged(BCConfig(tasks="lift_block", episodes=1, workers=0))
+
+
 def test_registry_rejects_duplicates_bad_specs_and_unknown_names():
     with pytest.raises(ValueError, match="already registered"):
         register_task(get_task("stamp_press"))
