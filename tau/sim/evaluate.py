@@ -13,7 +13,8 @@ eval.py is configured by Hydra like train.py; its schema is `EvalConfig` (tau/co
 the fields below), so every field here is a command-line key.
 
 Trial i of every task starts from seed `seed + i` (and, for the generalization variants, object or
-distractor set `i % 2`), whatever the policy, so two models meet identical initial states. The
+distractor set `i % 2`), whatever the policy, so two models meet identical initial states; a
+checkpoint's flow noise is drawn from a generator seeded by the same seed, so a run repeats exactly. The
 default seeds (100000 + i) are held out: collection starts at seed 0 and skips at most a few
 hundred failed seeds.
 
@@ -88,7 +89,8 @@ class EvalConfig:
     name: the model's row label (default: the policy or checkpoint name).
     noise_scale: policy=ckpt only: the flow's starting noise is noise_scale * N(0, I) (ours; 1 = the
         distribution it was trained from, as openpi samples; 0 = start from zero, a deterministic chunk
-        per observation), drawn from a generator seeded by the trial's seed.
+        per observation). The draw comes from a generator seeded by the trial's seed, so an evaluation
+        repeats exactly.
     """
 
     ckpt: str = ""
@@ -335,12 +337,19 @@ class _CkptPolicy:
         self.generator = torch.Generator().manual_seed(seed)
 
     def noise(self):
-        """The flow's starting noise (1, H, A) at noise_scale, or None: the policy's own N(0, I)."""
-        if self.noise_scale == 1.0:
-            return None
+        """The flow's starting noise (1, H, A): noise_scale x N(0, I) from the trial's generator, so a trial's
+        actions are the same run after run (the global torch RNG is seeded from entropy per process).
+        None for a model that declares no noise (`noise_shape`; a seam model need not be a flow)."""
         import torch
 
-        shape = self.policy.model.noise_shape(1)
+        model = self.policy.model
+        if not hasattr(model, "noise_shape"):
+            if self.noise_scale != 1.0:
+                raise ValueError(
+                    f"eval: noise_scale={self.noise_scale} needs a flow model; {type(model).__name__} has no noise_shape"
+                )
+            return None
+        shape = model.noise_shape(1)
         return self.noise_scale * torch.randn(shape, generator=self.generator).to(self.policy.device)
 
     def predict_action(self, obs: dict) -> np.ndarray:

@@ -71,13 +71,34 @@ def test_noise_scale_zero_gives_one_chunk_per_observation(tiny_ckpt, policy):
         p.bind(None, seed)
         chunks.append(p.predict_action(obs))
     np.testing.assert_array_equal(chunks[0], chunks[1])
-    half, full = ev._CkptPolicy(str(tiny_ckpt), "cpu", noise_scale=0.5), ev._CkptPolicy(str(tiny_ckpt), "cpu")
-    half.bind(None, 3)
-    assert full.noise() is None  # scale 1: the policy's own sampling, unchanged
     import torch
 
+    half = ev._CkptPolicy(str(tiny_ckpt), "cpu", noise_scale=0.5)
+    half.bind(None, 3)
     expected = 0.5 * torch.randn(half.policy.model.noise_shape(1), generator=torch.Generator().manual_seed(3))
     torch.testing.assert_close(half.noise(), expected)
+
+
+def test_a_trials_sampled_chunks_repeat_run_after_run(tiny_ckpt, policy):
+    """At the default scale the noise is the trial's seeded N(0, I): the same trial gives the same
+    chunks in a new process state, another trial seed other chunks."""
+    from tests.serve.conftest import raw_obs
+
+    obs = raw_obs(policy, seed=1, noise_seed=None)
+    obs["task"] = obs.pop("prompt")
+
+    def chunks(seed):
+        p = ev._CkptPolicy(str(tiny_ckpt), "cpu")
+        p.bind(None, seed)
+        return np.stack([p.predict_action(obs) for _ in range(2)])
+
+    first = chunks(5)
+    import torch
+
+    torch.manual_seed(123)  # the global RNG does not enter
+    np.testing.assert_array_equal(first, chunks(5))
+    assert not np.array_equal(first, chunks(6))
+    assert not np.array_equal(first[0], first[1])  # each query draws anew
 
 
 @pytest.mark.parametrize(
