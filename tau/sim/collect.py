@@ -217,16 +217,14 @@ def rollout(env: TacAuraEnv, seed: int, expert_cfg: ExpertConfig, tail_steps: in
     """One expert episode; returns (frames [{obs, action, stage, privileged}], last info).
 
     `action` is the expert's label; with expert_cfg.dart_std > 0 the env executes the label plus the
-    expert's DART perturbation of the joint targets (`Expert.execution_noise`)."""
+    expert's DART perturbation of the joint targets (`Expert.executed`)."""
     obs = env.reset(seed)
     expert = make_expert(env, expert_cfg, seed)
     frames, stage, tail, info = [], 0, 0, {"success": False}
     for _ in range(env.max_steps):
         action = expert.act()
         frames.append({"obs": obs, "action": action, "stage": stage, "privileged": privileged_vector(env)})
-        executed = action.copy()
-        executed[:7] += expert.execution_noise().astype(np.float32)
-        obs, info = env.step(executed)
+        obs, info = env.step(expert.executed(action))
         stage = info["stage"]
         if info["success"]:
             tail += 1
@@ -486,9 +484,7 @@ def collect_raw(cfg: CollectConfig) -> Path:
             tail, info = 0, {"success": False}
             for _ in range(env.max_steps):
                 rec.action = expert.act()  # the label; the env executes it plus any DART perturbation
-                executed = rec.action.copy()
-                executed[:7] += expert.execution_noise().astype(np.float32)
-                _, info = env.step(executed)
+                _, info = env.step(expert.executed(rec.action))
                 tail += info["success"]
                 if tail > cfg.tail_steps or expert.done:
                     break

@@ -187,6 +187,13 @@ class Expert:
             self.dart_state = c.dart_rho * self.dart_state + math.sqrt(1 - c.dart_rho**2) * c.dart_std * xi
         return self.dart_state * (c.dart_near_contact if self.near_contact else 1.0)
 
+    def executed(self, action: np.ndarray) -> np.ndarray:
+        """What the env executes for the label `action` (8,): the label plus this step's DART perturbation
+        of the 7 joint targets (a copy; the label itself is unchanged)."""
+        out = np.array(action, dtype=np.float32)
+        out[:7] += self.execution_noise().astype(np.float32)
+        return out
+
     def grasped(self) -> None:
         """Called once the fingers have closed on the object, before the lift (a hook for subclasses)."""
 
