@@ -163,6 +163,18 @@ LADDER = Study(
             ("model=tau", "ablation=full", "ssl.view=wrist", DART),
         ),
         Row("privileged_dart", "3: the privileged head, DART demonstrations (0.01 rad)", ("model=privileged", DART)),
+        # where the head loses against rung 3b's MLP at the same inputs, data and budget: its width, or the
+        # variance of the flow-matching gradient at batch 8 (4x the samples per step, same step count)
+        Row(
+            "privileged_dart_cpu",
+            "3/7: the privileged head at the cpu size (expert width 128), DART demonstrations",
+            ("model=privileged", "backbone=cpu", DART),
+        ),
+        Row(
+            "privileged_dart_b32",
+            "3/6: the privileged head at batch 32, DART demonstrations",
+            ("model=privileged", "data.batch_size=32", DART),
+        ),
     ),
     uses_base=False,
 )
