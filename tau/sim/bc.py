@@ -93,7 +93,7 @@ def _collect_task(args: tuple) -> dict:
     from tau.sim.gl import use_headless_gl
 
     use_headless_gl()
-    from tau.sim.collect import rollout
+    from tau.sim.collect import failure_budget, rollout
     from tau.sim.env import EnvConfig, TacAuraEnv
     from tau.sim.experts import ExpertConfig
 
@@ -101,15 +101,17 @@ def _collect_task(args: tuple) -> dict:
     env = TacAuraEnv(EnvConfig(task=task, cameras=(), randomization=cfg.randomization, camera_preset=cfg.camera_preset))
     expert_cfg = ExpertConfig(noise=True, dart_std=cfg.dart_std, dart_rho=cfg.dart_rho)
     out = {k: [] for k in ("state", "privileged", "action", "episode")}
-    kept, seed = 0, 0
+    kept, seed, failed = 0, 0, []
     while kept < cfg.episodes:
-        if seed >= 100 * cfg.episodes + 100:
-            raise RuntimeError(
-                f"{task}: {kept} of {cfg.episodes} episodes succeeded in {seed} seeds (dart_std={cfg.dart_std})"
-            )
         frames, info = rollout(env, seed, expert_cfg)
         seed += 1
         if not info["success"]:
+            failed.append(seed - 1)
+            if len(failed) > failure_budget(cfg.episodes, cfg.dart_std):  # collect's rule
+                raise RuntimeError(
+                    f"{task}: the expert failed on seeds {failed} before {cfg.episodes} episodes succeeded "
+                    f"({kept} did; dart_std={cfg.dart_std})"
+                )
             continue
         if frames and frames[0]["privileged"] is None:
             raise ValueError(f"task {task}: its privileged() names no target frame; rung 3b needs the object state")

@@ -289,11 +289,11 @@ def _episodes_in_seed_order(env_cfg: EnvConfig, cfg: CollectConfig):
             yield from pool.map(_rollout_records, batch)
 
 
-def failure_budget(cfg: CollectConfig) -> int:
+def failure_budget(episodes: int, dart_std: float) -> int:
     """Failed seeds a task may have before collection stops as broken: half the episodes asked for, or
     twice as many with DART noise (ours: at dart_std 0.01 about half of the insertion episodes fail,
     measured by `python -m tau.sim.bc`; the perturbation, not the expert, makes them fail)."""
-    return max(5, 2 * cfg.episodes if cfg.dart_std else cfg.episodes // 2)
+    return max(5, 2 * episodes if dart_std else episodes // 2)
 
 
 def collect(cfg: CollectConfig) -> Path:
@@ -356,10 +356,11 @@ def collect(cfg: CollectConfig) -> Path:
                     failed.append(seed)
                 if kept == cfg.episodes:
                     break
-                if len(failed) > failure_budget(cfg):
+                budget = failure_budget(cfg.episodes, cfg.dart_std)
+                if len(failed) > budget:
                     raise RuntimeError(
                         f"collect {task} ({variant}): the expert failed on seeds {failed}, more than "
-                        f"{failure_budget(cfg)} for {cfg.episodes} episodes (dart_std={cfg.dart_std})"
+                        f"{budget} for {cfg.episodes} episodes (dart_std={cfg.dart_std})"
                     )
             log["failed_seeds"][task if len(cfg.variants) == 1 else f"{task}/{variant}"] = failed
         return writer.finalize(extra_meta={SIM_RECORD: log})  # the record is part of the atomic write

@@ -122,3 +122,22 @@ def test_eval_takes_policy_bc_and_needs_its_ckpt():
 
     with pytest.raises(ValueError, match="policy=bc needs ckpt"):
         EvalConfig(policy="bc")
+
+
+def test_collection_stops_after_collects_failure_budget(monkeypatch):
+    """An expert that always fails stops the collection after `failure_budget` failed seeds (collect's rule),
+    naming the task and the seeds, instead of rolling out 100 x episodes seeds."""
+    import tau.sim.collect as collect
+    from tau.sim.bc import BCConfig, _collect_task
+
+    calls = []
+
+    def failing(env, seed, expert_cfg):
+        calls.append(seed)
+        return [], {"success": False}
+
+    monkeypatch.setattr(collect, "rollout", failing)
+    cfg = BCConfig(tasks="stamp_press", episodes=4, workers=1)
+    with pytest.raises(RuntimeError, match=r"stamp_press: the expert failed on seeds \[0, 1, 2, 3, 4, 5\]"):
+        _collect_task(("stamp_press", cfg))
+    assert calls == list(range(collect.failure_budget(4, 0.0) + 1))

@@ -60,8 +60,13 @@ def test_with_dart_the_labels_are_the_experts_and_the_execution_is_perturbed():
     assert np.abs(diff[:, :7]).max() > 1e-3  # perturbed
     assert np.abs(diff[:, :7]).max() < 0.1  # by about dart_std, not more
     states = np.stack([f["obs"]["state"] for f in frames])
-    # the recorded states are the perturbed robot's: they lag the labels by more than without DART
-    assert np.abs(states[1:, :7] - labels[:-1, :7]).mean() > 1e-3
+    # the recorded states are the perturbed robot's: the next state follows the executed target (label + e_t),
+    # not the label (measured at seed 3: |gap to executed| 0.0078 < |gap to label| 0.0085 rad, correlation
+    # of the gap to the label with e_t 0.25; without DART the two gaps are equal by construction)
+    gap_label = states[1:, :7] - labels[:-1, :7]  # (T-1, 7)
+    gap_executed = states[1:, :7] - np.stack(executed)[: len(labels) - 1, :7]
+    assert np.abs(gap_executed).mean() < np.abs(gap_label).mean()
+    assert np.corrcoef(gap_label.ravel(), diff[:-1, :7].ravel())[0, 1] > 0.1
 
 
 def test_dart_noise_is_ar1_with_the_stationary_std_and_scaled_near_contact():
