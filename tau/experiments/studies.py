@@ -175,6 +175,17 @@ LADDER = Study(
             "3/6: the privileged head at batch 32, DART demonstrations",
             ("model=privileged", "data.batch_size=32", DART),
         ),
+        # the same network without the flow objective (model.action_head=regression: the chunk's MSE, one pass)
+        Row(
+            "privileged_dart_regression",
+            "3: the privileged network trained as a regressor, DART demonstrations",
+            ("model=privileged", "model.action_head=regression", DART),
+        ),
+        Row(
+            "pi05_dart_regression",
+            "4: π0.5 (vision) trained as a regressor, DART demonstrations",
+            ("ablation=no_tactile", "model.action_head=regression", DART),
+        ),
     ),
     uses_base=False,
 )

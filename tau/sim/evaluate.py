@@ -343,10 +343,11 @@ class _CkptPolicy:
         import torch
 
         model = self.policy.model
-        if not hasattr(model, "noise_shape"):
+        if not hasattr(model, "noise_shape") or getattr(model, "regression", False):
             if self.noise_scale != 1.0:
                 raise ValueError(
-                    f"eval: noise_scale={self.noise_scale} needs a flow model; {type(model).__name__} has no noise_shape"
+                    f"eval: noise_scale={self.noise_scale} needs a flow model; {type(model).__name__} has no "
+                    "noise_shape or is deterministic (action_head=regression)"
                 )
             return None
         shape = model.noise_shape(1)

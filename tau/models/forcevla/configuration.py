@@ -73,6 +73,8 @@ class ForceVLAConfig(Pi05ModelConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_choice("forcevla.base", self.base, BASES)
+        if self.action_head != "flow":
+            raise ValueError(f"action_head={self.action_head!r}: ForceVLA† samples its own flow (action_head=flow)")
         if self.backbone.arch != self.base:
             raise ValueError(
                 f"forcevla.base={self.base!r} needs a {self.base} backbone, got backbone.arch={self.backbone.arch!r} "

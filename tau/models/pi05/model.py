@@ -21,6 +21,7 @@ from tau.checkpoints.init import build_backbone
 from tau.models.base import BaseModel
 
 OBSERVATION_KEYS = ("images", "image_masks", "task", "state")
+ACTION_HEADS = ("flow", "regression")
 ACTION_KEYS = ("actions", "action_is_pad")
 
 
@@ -31,17 +32,25 @@ class Pi05ModelConfig:
         `tau.backbone.config.SIZES[size]`).
     cameras: policy cameras, in the order their tokens enter the prefix.
     num_steps: Euler steps of `predict_action` when the caller gives none (π0.5: 10).
+    action_head: "flow" (π0.5's flow matching: the paper's, the default) | "regression" (ours, an
+        analysis switch of the learnability ladder, never a paper row): the same network trained only
+        at x_t = 0, t = 1, where the flow target is u = -a, so the loss is the chunk's mean-squared
+        error; `predict_action` is that one pass (one Euler step of dt = -1 from zero noise), with no
+        sampling. It separates the flow objective from the network and the data.
     """
 
     backbone: Pi05Config = field(default_factory=lambda: SIZES["tiny"])
     cameras: list[str] = field(default_factory=lambda: ["front", "side", "wrist"])
     num_steps: int = 10
+    action_head: str = "flow"
 
     def __post_init__(self) -> None:
         if not self.cameras or len(set(self.cameras)) != len(self.cameras):
             raise ValueError(f"cameras={self.cameras}: expected at least one policy camera, no repeats")
         if self.num_steps < 1:
             raise ValueError(f"num_steps={self.num_steps}: expected >= 1")
+        if self.action_head not in ACTION_HEADS:
+            raise ValueError(f"action_head={self.action_head!r}: expected one of {ACTION_HEADS}")
 
 
 class Pi05(BaseModel):
@@ -101,8 +110,20 @@ class Pi05(BaseModel):
         return None
 
     # ------------------------------------------------------------------ the two verbs
+    @property
+    def regression(self) -> bool:
+        return self.config.action_head == "regression"
+
+    def _regression_inputs(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """action_head=regression: noise 0 (B, H, A32) and t = 1 (B,), where x_t = 0 and u = -a."""
+        b, device = len(batch["task"]), batch["state"].device
+        return torch.zeros(self.noise_shape(b), device=device), torch.ones(b, device=device)
+
     def imitation_loss(self, batch: dict, noise, time, extra_prefix) -> dict:
-        """L_IL (Eq. 7): the flow-matching MSE averaged over the real (unpadded) chunk steps."""
+        """L_IL (Eq. 7): the flow-matching MSE averaged over the real (unpadded) chunk steps (with
+        action_head=regression the caller's noise and time are replaced: the chunk's MSE)."""
+        if self.regression:
+            noise, time = self._regression_inputs(batch)
         per_step = self.backbone.compute_loss(
             self.observation(batch), batch["actions"], noise=noise, time=time, extra_prefix=extra_prefix
         )  # (B, H)
@@ -119,7 +140,11 @@ class Pi05(BaseModel):
     def predict_action(
         self, batch: dict, noise: torch.Tensor | None = None, num_steps: int | None = None
     ) -> torch.Tensor:
-        """Normalized action chunk (B, H, A)."""
+        """Normalized action chunk (B, H, A). action_head=regression takes no noise (or an all-zero one)."""
+        if self.regression:
+            if noise is not None and bool(noise.abs().max() > 0):
+                raise ValueError("action_head=regression is deterministic: predict_action takes no noise")
+            noise, num_steps = self._regression_inputs(batch)[0], 1
         return self.backbone.sample_actions(
             self.observation(batch),
             noise=noise,
@@ -133,7 +158,10 @@ class Pi05(BaseModel):
         return (batch_size, c.action_horizon, c.max_action_dim)
 
     def sample_noise_and_time(self, batch_size: int, generator: torch.Generator):
-        """ε ~ N(0, I) over the padded width (B, H, A32) and t ~ Beta(1.5, 1) (B,) (`tau.backbone.flow`)."""
+        """ε ~ N(0, I) over the padded width (B, H, A32) and t ~ Beta(1.5, 1) (B,) (`tau.backbone.flow`);
+        with action_head=regression the fixed 0 and 1 (nothing is drawn)."""
         device = generator.device
+        if self.regression:
+            return torch.zeros(self.noise_shape(batch_size), device=device), torch.ones(batch_size, device=device)
         noise = torch.randn(self.noise_shape(batch_size), generator=generator, device=device)
         return noise, sample_time(batch_size, device, generator=generator)
