@@ -186,6 +186,11 @@ LADDER = Study(
             "4: π0.5 (vision) trained as a regressor, DART demonstrations",
             ("ablation=no_tactile", "model.action_head=regression", DART),
         ),
+        Row(
+            "tau_dart_regression",
+            "τ-Wrist trained as a regressor, DART demonstrations",
+            ("model=tau", "ablation=full", "ssl.view=wrist", "model.action_head=regression", DART),
+        ),
     ),
     uses_base=False,
 )
