@@ -22,7 +22,7 @@ from typing import Any
 import lightning as L
 import torch
 
-from datamodules.datamodule import ACTION_KEY, STATE_KEY
+from datamodules.datamodule import ACTION_KEY, PASSTHROUGH_KEYS, STATE_KEY
 from datamodules.stats import Normalizer
 from tau.conf import build_config
 from tau.metrics import MaskedActionMSE
@@ -51,7 +51,7 @@ def dataset_record(dm) -> dict[str, Any]:
 def data_stats(dm) -> dict[str, Any]:
     """The statistics a model and its policy carry: normalization, action mean, tactile scales, c̄ per offset,
     state/action min and max."""
-    return {
+    out = {
         "norm_stats": dm.normalizer.to_dict(),
         "action_mean": [float(v) for v in dm.stats["action"]["mean"]],
         "tactile_scale": [float(v) for v in dm.tau_stats["tactile_scale"]],
@@ -59,6 +59,11 @@ def data_stats(dm) -> dict[str, Any]:
         # per-dim range of state and action (ForceFlow†'s min-max normalization)
         "minmax": {k: {q: [float(v) for v in dm.stats[k][q]] for q in ("min", "max")} for k in (STATE_KEY, ACTION_KEY)},
     }
+    if (
+        privileged := PASSTHROUGH_KEYS["privileged"]
+    ) in dm.stats:  # TacAura-Sim's object state: model=privileged input_norm=zscore
+        out["privileged"] = {q: [float(v) for v in dm.stats[privileged][q]] for q in ("mean", "std")}
+    return out
 
 
 class TauModule(L.LightningModule):

@@ -175,6 +175,11 @@ LADDER = Study(
             "3/6: the privileged head at batch 32, DART demonstrations",
             ("model=privileged", "data.batch_size=32", DART),
         ),
+        Row(
+            "privileged_dart_zscore",
+            "3: the privileged head, object state standardized with the data statistics, DART demonstrations",
+            ("model=privileged", "model.input_norm=zscore", DART),
+        ),
         # the same network without the flow objective (model.action_head=regression: the chunk's MSE, one pass)
         Row(
             "privileged_dart_regression",

@@ -63,6 +63,34 @@ def test_the_training_memory_estimate_skips_a_model_without_images():
     assert training_memory_estimate(tau, batch_size=2) is not None
 
 
+def test_zscore_input_norm_uses_the_data_statistics_and_travels_in_the_weights(tmp_path):
+    """input_norm=zscore: (x - mean) / std with the set's observation.privileged statistics, refused unset or
+    malformed; the statistics are buffers, so an inference checkpoint carries them."""
+    from tau.models.checkpoint import load_inference_checkpoint
+
+    torch.manual_seed(0)
+    model = PrivilegedPolicy(build_config(PrivilegedConfig, {"input_norm": "zscore"}, "model"))
+    batch = _batch()
+    with pytest.raises(RuntimeError, match="not set"):
+        model.compute_loss(batch)
+    with pytest.raises(ValueError, match="stats\\['privileged'\\]"):
+        model.set_data_stats({"privileged": {"mean": [0.0] * 5, "std": [1.0] * 5}})
+    mean, std = torch.linspace(-1, 1, 26), torch.linspace(0.1, 2.0, 26)
+    model.set_data_stats({"privileged": {"mean": mean.tolist(), "std": std.tolist()}})
+    torch.testing.assert_close(model.normalize_privileged(batch["privileged"]), (batch["privileged"] - mean) / std)
+    assert torch.isfinite(model.compute_loss(batch)["total"])
+    loaded, _ = load_inference_checkpoint(save_inference_checkpoint(tmp_path / "z", model))
+    torch.testing.assert_close(loaded.privileged_std, std)
+    log1p = _privileged()
+    x = torch.tensor([[-2.0, 0.0, 3.0] + [0.0] * 23])
+    torch.testing.assert_close(
+        log1p.normalize_privileged(x)[0, :3], torch.tensor([-1.0986, 0.0, 1.3863]), atol=1e-4, rtol=0
+    )
+    assert not hasattr(log1p, "privileged_mean")  # log1p checkpoints keep their key set
+    with pytest.raises(ValueError, match="input_norm='minmax'"):
+        PrivilegedConfig(input_norm="minmax")
+
+
 def test_privileged_model_round_trips_its_spec():
     model = _privileged()
     rebuilt = build_model(model_spec(model), training=False)

@@ -58,3 +58,9 @@ def test_a_collected_set_carries_it_and_the_datamodule_passes_it(tmp_path):
     np.testing.assert_array_equal(
         sample["privileged"].numpy(), reader.episode_frames(ep, [PRIVILEGED_KEY])[PRIVILEGED_KEY][t]
     )
+    # the statistics a model carries include the vector's mean and std (model=privileged input_norm=zscore)
+    from tau.module import data_stats
+
+    stats = data_stats(dm)["privileged"]
+    assert len(stats["mean"]) == len(stats["std"]) == PRIVILEGED_DIM
+    np.testing.assert_allclose(stats["mean"], dm.stats[PRIVILEGED_KEY]["mean"])

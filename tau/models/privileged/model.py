@@ -10,7 +10,10 @@ The prefix is [language; state token; privileged tokens]: the backbone and its f
 expert are π0.5's (`tau.models.pi05.Pi05`), the images are left out. The backbone's prefix has one
 image slot at least, so it gets one blank image whose tokens are padding (no token attends to them).
 The privileged vector enters through sign(x)·log(1 + |x|) (the recorded units are O(1); far offsets
-are compressed, millimetre offsets kept), then a 2-layer MLP to `num_tokens` prefix tokens.
+are compressed, millimetre offsets kept), or with `input_norm=zscore` through (x - mean) / std with the
+training set's statistics of `observation.privileged` (as rung 3b's MLP standardizes its inputs: a
+millimetre of socket position is then 0.1 std instead of 0.01), then a 2-layer MLP to `num_tokens`
+prefix tokens.
 
 Legend: B batch, P privileged dims, K tokens, W the VLM width.
 """
@@ -25,6 +28,7 @@ from torch import nn
 from tau.models.pi05 import Pi05, Pi05ModelConfig
 
 PRIVILEGED_BATCH_KEY = "privileged"
+INPUT_NORMS = ("log1p", "zscore")
 
 
 @dataclass
@@ -33,16 +37,21 @@ class PrivilegedConfig(Pi05ModelConfig):
     privileged_dim: P, the width of `observation.privileged` (tau.sim.collect.PRIVILEGED_DIM).
     num_tokens: K prefix tokens the vector is projected to.
     hidden: the MLP's hidden width (0 = the VLM width).
+    input_norm: "log1p" (sign(x) log(1 + |x|), no statistics) | "zscore" (the training set's mean and std
+        of `observation.privileged`, kept in the weights as buffers).
     """
 
     cameras: list[str] = field(default_factory=list)
     privileged_dim: int = 26
     num_tokens: int = 4
     hidden: int = 0
+    input_norm: str = "log1p"
 
     def __post_init__(self) -> None:
         if self.cameras:
             raise ValueError(f"cameras={self.cameras}: the privileged model reads no image (cameras: [])")
+        if self.input_norm not in INPUT_NORMS:
+            raise ValueError(f"input_norm={self.input_norm!r}: expected one of {INPUT_NORMS}")
         if self.num_steps < 1 or self.privileged_dim < 1 or self.num_tokens < 1 or self.hidden < 0:
             raise ValueError(
                 f"num_steps={self.num_steps}, privileged_dim={self.privileged_dim}, num_tokens={self.num_tokens} "
@@ -62,6 +71,25 @@ class PrivilegedPolicy(Pi05):
         self.privileged_proj = nn.Sequential(
             nn.Linear(config.privileged_dim, hidden), nn.GELU(), nn.Linear(hidden, config.num_tokens * width)
         )
+        if config.input_norm == "zscore":  # set from the data statistics; NaN until then (refused in use)
+            self.register_buffer("privileged_mean", torch.full((config.privileged_dim,), float("nan")))
+            self.register_buffer("privileged_std", torch.full((config.privileged_dim,), float("nan")))
+
+    def set_data_stats(self, stats) -> None:
+        """input_norm=zscore: the training set's mean / std of observation.privileged (`stats["privileged"]`)."""
+        super().set_data_stats(stats)
+        if self.config.input_norm != "zscore":
+            return
+        rec = stats.get(PRIVILEGED_BATCH_KEY) or {}
+        mean, std = (torch.as_tensor(rec.get(k, []), dtype=torch.float32) for k in ("mean", "std"))
+        shape = (self.config.privileged_dim,)
+        if mean.shape != shape or std.shape != shape or not torch.isfinite(mean).all() or not (std >= 0).all():
+            raise ValueError(
+                f"input_norm=zscore needs stats['privileged'] mean and std of shape {shape}, finite, std >= 0 "
+                f"(the data set's meta/stats.json 'observation.privileged'); got {rec or 'none'}"
+            )
+        self.privileged_mean.copy_(mean)
+        self.privileged_std.copy_(std.clamp(min=1e-3))  # constant dims (a task without them) stay 0, not inf
 
     @property
     def batch_keys(self) -> tuple[str, ...]:
@@ -79,6 +107,14 @@ class PrivilegedPolicy(Pi05):
         absent = torch.zeros(state.shape[0], dtype=torch.bool, device=state.device)  # (B,)
         return self.backbone.observation([blank], [absent], list(batch["task"]), state)
 
+    def normalize_privileged(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, P) recorded units -> the MLP's input (`input_norm`)."""
+        if self.config.input_norm == "log1p":
+            return torch.sign(x) * torch.log1p(x.abs())
+        if torch.isnan(self.privileged_mean).any():
+            raise RuntimeError("input_norm=zscore: the privileged statistics are not set (call set_data_stats)")
+        return (x - self.privileged_mean) / self.privileged_std
+
     def extra_prefix(self, batch: dict):
         x = batch[PRIVILEGED_BATCH_KEY]  # (B, P)
         if x.ndim != 2 or x.shape[1] != self.config.privileged_dim:
@@ -86,7 +122,7 @@ class PrivilegedPolicy(Pi05):
                 f"batch[{PRIVILEGED_BATCH_KEY!r}] must be (B, {self.config.privileged_dim}); got {tuple(x.shape)} "
                 "(collect the data set with a TacAura-Sim that records observation.privileged)"
             )
-        x = torch.sign(x) * torch.log1p(x.abs())
+        x = self.normalize_privileged(x)
         tokens = self.privileged_proj(x.to(self.privileged_proj[0].weight.dtype))  # (B, K * W)
         tokens = tokens.unflatten(1, (self.config.num_tokens, -1))  # (B, K, W)
         pad = torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)  # (B, K)
