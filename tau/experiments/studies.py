@@ -180,6 +180,16 @@ LADDER = Study(
             "3: the privileged head, object state standardized with the data statistics, DART demonstrations",
             ("model=privileged", "model.input_norm=zscore", DART),
         ),
+        Row(
+            "privileged_dart_ema",
+            "3: the privileged head with EMA weights (decay 0.999), DART demonstrations",
+            ("model=privileged", "callbacks=ema", DART),
+        ),
+        Row(
+            "privileged_dart_lr3e-4",
+            "3: the privileged head at peak lr 3e-4 (the recipe's 1e-3), DART demonstrations",
+            ("model=privileged", "optim.lr=3e-4", DART),
+        ),
         # the same network without the flow objective (model.action_head=regression: the chunk's MSE, one pass)
         Row(
             "privileged_dart_regression",
