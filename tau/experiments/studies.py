@@ -190,6 +190,11 @@ LADDER = Study(
             "3: the privileged head at peak lr 3e-4 (the recipe's 1e-3), DART demonstrations",
             ("model=privileged", "optim.lr=3e-4", DART),
         ),
+        Row(
+            "privileged_dart_lr3e-3",
+            "3: the privileged head at peak lr 3e-3, DART demonstrations",
+            ("model=privileged", "optim.lr=3e-3", DART),
+        ),
         # the same network without the flow objective (model.action_head=regression: the chunk's MSE, one pass)
         Row(
             "privileged_dart_regression",
