@@ -155,3 +155,21 @@ def test_every_table1_row_builds_its_model_from_its_own_base_at_toy_scale(tmp_pa
         weights = base.backbone.state_dict()
         for k, v in backbone.state_dict().items():
             assert torch.equal(v, weights[k]), (row.name, k)
+
+
+def test_every_ladder_row_composes_and_builds_its_model(tmp_path):
+    """What `python -m tau.experiments ladder` trains at the CPU scale: each row's overrides compose into a
+    valid train config and its model builds (a misspelled field or a switch of another model fails here)."""
+    from tau.conf import check_train_config
+    from tau.experiments.runner import RunConfig, train_overrides
+    from tau.experiments.studies import LADDER
+    from tests.framework.conftest import compose_train
+
+    run = RunConfig(scale="cpu")
+    for row in LADDER.rows:
+        cfg = check_train_config(compose_train(train_overrides(run, LADDER, row, None), tmp_path))
+        model = build_model(cfg["model"], training=False)
+        for override in row.overrides:
+            key, value = override.split("=", 1)
+            if key.startswith("model.") and "." not in key[len("model.") :]:
+                assert str(getattr(model.config, key[len("model.") :])) == value, (row.name, override)
