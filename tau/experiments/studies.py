@@ -207,6 +207,11 @@ LADDER = Study(
             ("ablation=no_tactile", "model.action_head=regression", DART),
         ),
         Row(
+            "pi05_dart_lr3e-3",
+            "4: π0.5 (vision) at peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "optim.lr=3e-3", DART),
+        ),
+        Row(
             "tau_dart_regression",
             "τ-Wrist trained as a regressor, DART demonstrations",
             ("model=tau", "ablation=full", "ssl.view=wrist", "model.action_head=regression", DART),
