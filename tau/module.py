@@ -50,7 +50,7 @@ def dataset_record(dm) -> dict[str, Any]:
 
 def data_stats(dm) -> dict[str, Any]:
     """The statistics a model and its policy carry: normalization, action mean, tactile scales, c̄ per offset,
-    state/action min and max."""
+    state/action min and max, and the privileged object state's mean and std when the data set records it."""
     out = {
         "norm_stats": dm.normalizer.to_dict(),
         "action_mean": [float(v) for v in dm.stats["action"]["mean"]],
@@ -59,9 +59,8 @@ def data_stats(dm) -> dict[str, Any]:
         # per-dim range of state and action (ForceFlow†'s min-max normalization)
         "minmax": {k: {q: [float(v) for v in dm.stats[k][q]] for q in ("min", "max")} for k in (STATE_KEY, ACTION_KEY)},
     }
-    if (
-        privileged := PASSTHROUGH_KEYS["privileged"]
-    ) in dm.stats:  # TacAura-Sim's object state: model=privileged input_norm=zscore
+    privileged = PASSTHROUGH_KEYS["privileged"]  # TacAura-Sim's object state (model=privileged input_norm=zscore)
+    if privileged in dm.stats:
         out["privileged"] = {q: [float(v) for v in dm.stats[privileged][q]] for q in ("mean", "std")}
     return out
 
