@@ -58,8 +58,9 @@ def test_flow_head_is_unchanged_by_the_switch():
     assert noise.std() > 0.5 and float(time.min()) > 0 and float(time.max()) <= 1
 
 
-def test_tau_takes_the_switch_and_forcevla_refuses_it():
+def test_tau_takes_the_switch_and_the_baselines_with_their_own_flow_refuse_it():
     from tau.models.forcevla import ForceVLAConfig
+    from tau.models.trex import TRexConfig
 
     torch.manual_seed(0)
     model = TauModel(build_config(TauConfig, {"action_head": "regression"}, "model"))
@@ -69,6 +70,8 @@ def test_tau_takes_the_switch_and_forcevla_refuses_it():
     assert model.predict_action(batch).shape == (2, 10, 8)
     with pytest.raises(ValueError, match="ForceVLA"):
         ForceVLAConfig(action_head="regression")
+    with pytest.raises(ValueError, match="TRexConfig takes one of \\('flow',\\)"):
+        TRexConfig(action_head="regression")  # its verbs sample their own cascade: regression would train t = 1 only
 
 
 def test_eval_draws_no_noise_for_a_regression_checkpoint():

@@ -55,6 +55,8 @@ class ForceVLAConfig(Pi05ModelConfig):
         (no dropout and no router jitter, also in training); False (default) trains them.
     """
 
+    action_heads = ("flow",)  # it samples its own flow (its own verbs): no action_head=regression
+
     base: str = "pi05"
     tactile_encoder: str = "pseudo_wrench"
     wrench_tokens: str = "joint"
@@ -73,8 +75,6 @@ class ForceVLAConfig(Pi05ModelConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_choice("forcevla.base", self.base, BASES)
-        if self.action_head != "flow":
-            raise ValueError(f"action_head={self.action_head!r}: ForceVLA† samples its own flow (action_head=flow)")
         if self.backbone.arch != self.base:
             raise ValueError(
                 f"forcevla.base={self.base!r} needs a {self.base} backbone, got backbone.arch={self.backbone.arch!r} "

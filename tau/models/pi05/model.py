@@ -12,6 +12,7 @@ Legend: B batch, H horizon, A action dim, A32 the padded action width (backbone.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import torch
 
@@ -43,14 +44,18 @@ class Pi05ModelConfig:
     cameras: list[str] = field(default_factory=lambda: ["front", "side", "wrist"])
     num_steps: int = 10
     action_head: str = "flow"
+    # the heads this model's verbs implement: a model that samples its own flow keeps ("flow",)
+    action_heads: ClassVar[tuple[str, ...]] = ACTION_HEADS
 
     def __post_init__(self) -> None:
         if not self.cameras or len(set(self.cameras)) != len(self.cameras):
             raise ValueError(f"cameras={self.cameras}: expected at least one policy camera, no repeats")
         if self.num_steps < 1:
             raise ValueError(f"num_steps={self.num_steps}: expected >= 1")
-        if self.action_head not in ACTION_HEADS:
-            raise ValueError(f"action_head={self.action_head!r}: expected one of {ACTION_HEADS}")
+        if self.action_head not in self.action_heads:
+            raise ValueError(
+                f"action_head={self.action_head!r}: {type(self).__name__} takes one of {self.action_heads}"
+            )
 
 
 class Pi05(BaseModel):
@@ -114,16 +119,15 @@ class Pi05(BaseModel):
     def regression(self) -> bool:
         return self.config.action_head == "regression"
 
-    def _regression_inputs(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    def _regression_inputs(self, batch_size: int, device) -> tuple[torch.Tensor, torch.Tensor]:
         """action_head=regression: noise 0 (B, H, A32) and t = 1 (B,), where x_t = 0 and u = -a."""
-        b, device = len(batch["task"]), batch["state"].device
-        return torch.zeros(self.noise_shape(b), device=device), torch.ones(b, device=device)
+        return torch.zeros(self.noise_shape(batch_size), device=device), torch.ones(batch_size, device=device)
 
     def imitation_loss(self, batch: dict, noise, time, extra_prefix) -> dict:
         """L_IL (Eq. 7): the flow-matching MSE averaged over the real (unpadded) chunk steps (with
         action_head=regression the caller's noise and time are replaced: the chunk's MSE)."""
         if self.regression:
-            noise, time = self._regression_inputs(batch)
+            noise, time = self._regression_inputs(len(batch["task"]), batch["state"].device)
         per_step = self.backbone.compute_loss(
             self.observation(batch), batch["actions"], noise=noise, time=time, extra_prefix=extra_prefix
         )  # (B, H)
@@ -144,7 +148,7 @@ class Pi05(BaseModel):
         if self.regression:
             if noise is not None and bool(noise.abs().max() > 0):
                 raise ValueError("action_head=regression is deterministic: predict_action takes no noise")
-            noise, num_steps = self._regression_inputs(batch)[0], 1
+            noise, num_steps = self._regression_inputs(len(batch["task"]), batch["state"].device)[0], 1
         return self.backbone.sample_actions(
             self.observation(batch),
             noise=noise,
@@ -162,6 +166,6 @@ class Pi05(BaseModel):
         with action_head=regression the fixed 0 and 1 (nothing is drawn)."""
         device = generator.device
         if self.regression:
-            return torch.zeros(self.noise_shape(batch_size), device=device), torch.ones(batch_size, device=device)
+            return self._regression_inputs(batch_size, device)
         noise = torch.randn(self.noise_shape(batch_size), generator=generator, device=device)
         return noise, sample_time(batch_size, device, generator=generator)

@@ -45,6 +45,8 @@ class TRexConfig(Pi05ModelConfig):
     torsion_about: point of the pseudo-wrench's torsion ("cop" | "center").
     """
 
+    action_heads = ("flow",)  # it samples its own flow (its own verbs): no action_head=regression
+
     tokenizer: str = "linear"
     vqvae_path: str | None = None
     window: int = 1
