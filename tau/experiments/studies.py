@@ -211,6 +211,17 @@ LADDER = Study(
             "4: π0.5 (vision) at peak lr 3e-3, DART demonstrations",
             ("ablation=no_tactile", "optim.lr=3e-3", DART),
         ),
+        # the levers that raised the first stages, together: no state to copy (delta) and the higher peak lr
+        Row(
+            "privileged_dart_delta_lr3e-3",
+            "3: the privileged head, delta joint actions at peak lr 3e-3, DART demonstrations",
+            ("model=privileged", "data.action_mode=delta", "optim.lr=3e-3", DART),
+        ),
+        Row(
+            "pi05_dart_delta_lr3e-3",
+            "4: π0.5 (vision), delta joint actions at peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "data.action_mode=delta", "optim.lr=3e-3", DART),
+        ),
         Row(
             "tau_dart_regression",
             "τ-Wrist trained as a regressor, DART demonstrations",
