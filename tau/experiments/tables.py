@@ -56,14 +56,23 @@ def compact_eval(result: dict) -> dict:
     return out
 
 
+def train_wall(run: Path) -> dict:
+    """{"wall_s", "wall_s_source"}: job start to last save by the run's file times; wall_s None when
+    they are not in order (a run directory copied without its times), never a made-up 0."""
+    started = (run / ".hydra" / "config.yaml").stat().st_mtime
+    finished = (run / "checkpoints" / "last" / "config.json").stat().st_mtime
+    source = "file times: .hydra/config.yaml (job start) to checkpoints/last/config.json (last save)"
+    if finished <= started:
+        return {"wall_s": None, "wall_s_source": f"unknown: {source} are not in order (copied without -p?)"}
+    return {"wall_s": round(finished - started, 1), "wall_s_source": source}
+
+
 def train_summary(run: Path) -> dict:
     """What reproduces and describes one training job, from its run directory."""
     import yaml
 
     last = json.loads((run / "checkpoints" / "last" / "config.json").read_text())
     prov = last.get("provenance") or {}
-    started = (run / ".hydra" / "config.yaml").stat().st_mtime
-    finished = (run / "checkpoints" / "last" / "config.json").stat().st_mtime
     overrides = yaml.safe_load((run / ".hydra" / "overrides.yaml").read_text()) or []
     metrics = {}
     metrics_file = run / "csv" / "metrics.csv"
@@ -81,8 +90,7 @@ def train_summary(run: Path) -> dict:
         "dirty": prov.get("dirty"),
         "step": prov.get("step"),
         "parameters": last.get("parameters"),
-        "wall_s": round(finished - started, 1),
-        "wall_s_source": "file times: .hydra/config.yaml (job start) to checkpoints/last/config.json (last save)",
+        **train_wall(run),
         "final_metrics": metrics,
         "dataset": (last.get("dataset") or {}).get("root"),
     }

@@ -161,3 +161,22 @@ def test_every_study_row_names_a_paper_row_or_a_lever():
         names = [r.name for r in study.rows]
         assert len(set(names)) == len(names), study.name
         assert set(study.paper) <= set(names), study.name
+
+
+def test_train_wall_is_unknown_when_file_times_are_out_of_order(tmp_path):
+    """A run directory copied without its times must not report a 0 s (or negative) training."""
+    import os
+
+    from tau.experiments.tables import train_wall
+
+    (tmp_path / ".hydra").mkdir()
+    (tmp_path / "checkpoints" / "last").mkdir(parents=True)
+    start, last = tmp_path / ".hydra" / "config.yaml", tmp_path / "checkpoints" / "last" / "config.json"
+    start.write_text("{}")
+    last.write_text("{}")
+    os.utime(start, (1000.0, 1000.0))
+    os.utime(last, (1900.5, 1900.5))
+    assert train_wall(tmp_path)["wall_s"] == 900.5
+    os.utime(last, (1000.0, 1000.0))  # what a plain `cp -r` of both files within a second gives
+    wall = train_wall(tmp_path)
+    assert wall["wall_s"] is None and wall["wall_s_source"].startswith("unknown")
