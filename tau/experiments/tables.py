@@ -265,18 +265,32 @@ def _paper_lines(table: dict, study: Study) -> list[str]:
     ran = [n for n in study.paper if n in measured]
     if len(ran) >= 2:
         paper_order = sorted(ran, key=lambda n: -sum(study.paper[n]))
-        ours = {n: round(measured[n]["avg"]["mean"], 2) for n in ran}
-        our_order = sorted(ran, key=lambda n: -ours[n])
+        avg = {n: measured[n]["avg"] for n in ran}
+        our_order = sorted(ran, key=lambda n: -avg[n]["mean"])
         chain = labels[our_order[0]]
         for a, b in itertools.pairwise(our_order):
-            chain += (" = " if ours[a] == ours[b] else " > ") + labels[b]
-        ties = len(set(ours.values())) < len(ours)
-        verdict = "ties among ours" if ties else "the same" if paper_order == our_order else "differs from the paper's"
+            chain += (" ≈ " if _overlap(avg[a], avg[b]) else " > ") + labels[b]
         lines.append(
-            "Ordering by Avg. — paper: " + " > ".join(labels[n] for n in paper_order) + f"; ours: {chain} ({verdict})."
+            "Ordering by Avg. — paper: " + " > ".join(labels[n] for n in paper_order) + f"; ours: {chain} "
+            f"({_order_verdict(paper_order, avg)}; ≈: the pooled trials' 95 % intervals overlap)."
         )
         lines.append("")
     return lines
+
+
+def _overlap(a: dict, b: dict) -> bool:
+    """Two averages the trials cannot order: their pooled 95 % Wilson intervals overlap."""
+    return a["wilson95"][0] <= b["wilson95"][1] and b["wilson95"][0] <= a["wilson95"][1]
+
+
+def _order_verdict(paper_order: list[str], avg: dict) -> str:
+    """How our resolved pairs (non-overlapping intervals) compare with the paper's ordering."""
+    # combinations keep the paper's order: in each pair the paper ranks a above b
+    resolved = [(a, b) for a, b in itertools.combinations(paper_order, 2) if not _overlap(avg[a], avg[b])]
+    if not resolved:
+        return "no pair resolved"
+    against = any(avg[a]["mean"] < avg[b]["mean"] for a, b in resolved)
+    return "differs from the paper's" if against else "the paper's where resolved"
 
 
 def _generalization_paper_lines(table: dict, study: Study) -> list[str]:

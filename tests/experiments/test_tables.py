@@ -92,7 +92,9 @@ def test_table2_counts_stages_per_seed_and_averages_final_stages(tmp_path):
     md = markdown(table, TABLE2)
     assert "| τ (Ours) | 88 / 75 / 75 | 100 / 0 / 0 | 100 / 100 / 100 | 0 / 0 / 0 | 43.75 ± 8.84 |" in md
     assert "w/o Tactile Module (= π0.5) | 100 / 0 / 0" in md
-    assert "Ordering by Avg. — paper: τ (Ours) > w/o Tactile Module (= π0.5)" in md
+    # τ's 7 of 16 final stages against 0 of 16: the intervals separate, and the order is the paper's
+    assert "Ordering by Avg. — paper: τ (Ours) > w/o Tactile Module (= π0.5); ours: τ (Ours) > w/o" in md
+    assert "(the paper's where resolved;" in md
     csv_text = table_csv(table)
     assert "tau_wrist,τ (Ours),nominal,all,plug_insertion,Insertion,75.0,35.36,6,8" in csv_text
 
@@ -180,3 +182,12 @@ def test_train_wall_is_unknown_when_file_times_are_out_of_order(tmp_path):
     os.utime(last, (1000.0, 1000.0))  # what a plain `cp -r` of both files within a second gives
     wall = train_wall(tmp_path)
     assert wall["wall_s"] is None and wall["wall_s_source"].startswith("unknown")
+
+
+def test_an_ordering_the_trials_cannot_resolve_is_printed_as_such(tmp_path):
+    """1 of 4 against 0 of 4 final stages: the 95 % intervals overlap, so no order is claimed."""
+    for row, plug in (("tau_wrist", [ALL, NONE, NONE, NONE]), ("no_tactile", [NONE] * 4)):
+        per_task = {t: [NONE] * 4 for t in TABLE2.tasks} | {"plug_insertion": plug}
+        _write(tmp_path, TABLE2, row, 0, "nominal", _result(TABLE2, per_task))
+    md = markdown(build_table(tmp_path, TABLE2), TABLE2)
+    assert "ours: τ (Ours) ≈ w/o Tactile Module (= π0.5) (no pair resolved;" in md
