@@ -12,6 +12,7 @@ disk is always a good one.
 
 from __future__ import annotations
 
+import datetime
 import logging
 import shutil
 from pathlib import Path
@@ -78,5 +79,7 @@ class TauCheckpoint(ModelCheckpoint):
                 "step": trainer.global_step,
                 "epoch": trainer.current_epoch,
                 "training_checkpoint": filepath.name,
+                # with "time" (fit start): the training's wall time, read from the file, not its mtime
+                "saved_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds"),
             },
         )

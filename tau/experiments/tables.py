@@ -21,6 +21,7 @@ import io
 import itertools
 import json
 import shutil
+from datetime import datetime
 from pathlib import Path
 
 from tau.experiments.stats import average_rate, combine
@@ -56,9 +57,17 @@ def compact_eval(result: dict) -> dict:
     return out
 
 
-def train_wall(run: Path) -> dict:
-    """{"wall_s", "wall_s_source"}: job start to last save by the run's file times; wall_s None when
-    they are not in order (a run directory copied without its times), never a made-up 0."""
+def train_wall(run: Path, prov: dict) -> dict:
+    """{"wall_s", "wall_s_source"}: fit start to the last save. From the checkpoint's provenance ("time",
+    "saved_at": they survive a copy of the run directory; a resumed run counts from its resume), else
+    from the run's file times, where wall_s is None when they are not in order (a directory copied
+    without -p) rather than a made-up 0."""
+    if prov.get("time") and prov.get("saved_at"):
+        wall = datetime.fromisoformat(prov["saved_at"]) - datetime.fromisoformat(prov["time"])
+        return {
+            "wall_s": round(wall.total_seconds(), 1),
+            "wall_s_source": "checkpoint provenance: fit start to the last save",
+        }
     started = (run / ".hydra" / "config.yaml").stat().st_mtime
     finished = (run / "checkpoints" / "last" / "config.json").stat().st_mtime
     source = "file times: .hydra/config.yaml (job start) to checkpoints/last/config.json (last save)"
@@ -90,7 +99,7 @@ def train_summary(run: Path) -> dict:
         "dirty": prov.get("dirty"),
         "step": prov.get("step"),
         "parameters": last.get("parameters"),
-        **train_wall(run),
+        **train_wall(run, prov),
         "final_metrics": metrics,
         "dataset": (last.get("dataset") or {}).get("root"),
     }

@@ -165,7 +165,7 @@ def test_every_study_row_names_a_paper_row_or_a_lever():
         assert set(study.paper) <= set(names), study.name
 
 
-def test_train_wall_is_unknown_when_file_times_are_out_of_order(tmp_path):
+def test_train_wall_is_read_from_provenance_or_unknown_when_file_times_are_out_of_order(tmp_path):
     """A run directory copied without its times must not report a 0 s (or negative) training."""
     import os
 
@@ -178,10 +178,13 @@ def test_train_wall_is_unknown_when_file_times_are_out_of_order(tmp_path):
     last.write_text("{}")
     os.utime(start, (1000.0, 1000.0))
     os.utime(last, (1900.5, 1900.5))
-    assert train_wall(tmp_path)["wall_s"] == 900.5
+    assert train_wall(tmp_path, {})["wall_s"] == 900.5
     os.utime(last, (1000.0, 1000.0))  # what a plain `cp -r` of both files within a second gives
-    wall = train_wall(tmp_path)
+    wall = train_wall(tmp_path, {})
     assert wall["wall_s"] is None and wall["wall_s_source"].startswith("unknown")
+    # a checkpoint that records its fit start and its save time is read, whatever the file times say
+    prov = {"time": "2026-12-15T19:56:53+00:00", "saved_at": "2026-12-15T20:12:10.500+00:00"}
+    assert train_wall(tmp_path, prov)["wall_s"] == 917.5
 
 
 def test_an_ordering_the_trials_cannot_resolve_is_printed_as_such(tmp_path):

@@ -58,6 +58,7 @@ def test_each_checkpoint_has_a_safe_inference_directory(trained, tiny_root):
     assert config["stats"]["norm_stats"] == objects["datamodule"].normalizer.to_dict()
     prov = config["provenance"]
     assert prov["step"] == 2 and prov["training_checkpoint"] == "last.ckpt"
+    assert prov["saved_at"] >= prov["time"]  # fit start to this save: the run's wall time
     assert {"commit", "dirty", "command", "overrides", "time"} <= set(prov)
     weights = load_file(ckpts / "last" / "model.safetensors")
     model = objects["model"].model
