@@ -194,3 +194,11 @@ def test_an_ordering_the_trials_cannot_resolve_is_printed_as_such(tmp_path):
         _write(tmp_path, TABLE2, row, 0, "nominal", _result(TABLE2, per_task))
     md = markdown(build_table(tmp_path, TABLE2), TABLE2)
     assert "ours: τ (Ours) ≈ w/o Tactile Module (= π0.5) (no pair resolved;" in md
+
+
+def test_a_resolved_pair_against_the_paper_s_order_is_named(tmp_path):
+    """π0.5 completing 16 of 16 against τ's 0 of 16: separated intervals, opposite to the paper."""
+    for row, trials in (("tau_wrist", [NONE] * 4), ("no_tactile", [ALL] * 4)):
+        _write(tmp_path, TABLE2, row, 0, "nominal", _result(TABLE2, dict.fromkeys(TABLE2.tasks, trials)))
+    md = markdown(build_table(tmp_path, TABLE2), TABLE2)
+    assert "ours: w/o Tactile Module (= π0.5) > τ (Ours) (differs from the paper's;" in md
