@@ -200,6 +200,11 @@ class TacAuraEnv:
         r.update_scene(self.data, camera=camera)
         return r.render().copy()
 
+    def observe(self) -> dict:
+        """The observation of the current simulator state without stepping (`tau.sim.probe` re-reads it
+        after moving a joint; the tactile map is the latest one the last step sensed)."""
+        return self._observe()
+
     def _observe(self) -> dict:
         images = {c: self.render(c) for c in self.cfg.cameras}
         return {"images": images, "tactile": self.tactile.read(), "state": self.state(), "task": self.spec.instruction}
