@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import difflib
 import logging
+import math
 import os
 import sys
 from collections import OrderedDict
@@ -83,6 +84,11 @@ class TacAuraDataConfig:
     action_mode: "absolute" (a[t:t+H] as recorded) | "delta" (the first `delta_joints` dims minus the
         state at t, the gripper absolute; normalized with the delta actions' statistics).
     delta_joints: action dims relative to the state with action_mode=delta (7 joint targets).
+    state_noise_std: std of Gaussian noise added, in training only, to the state the policy reads, in the
+        state's raw units (rad on the joints); 0 = off (ours: a learnability-ladder lever against a policy
+        that copies its joint state; the actions and their delta reference keep the measured state).
+        Drawn from the sample's draw seed, so a resumed run sees the same noise.
+    state_noise_dims: the first this many state dims get the noise (7: the joints, not the gripper).
     shear_norm: "shared" (one scale for the 2-channel shear map) | "per_channel" (datamodules.stats).
     tasks: task texts to train on (None = every task of the data set: one multi-task policy; one
         task = one policy per task, as a paper row may be read).
@@ -106,6 +112,8 @@ class TacAuraDataConfig:
     cache_mb: float = 512.0
     action_mode: str = "absolute"
     delta_joints: int = 7
+    state_noise_std: float = 0.0
+    state_noise_dims: int = 7
     shear_norm: str = "shared"
     tasks: list[str] | None = None
     stats_dir: str | None = None
@@ -139,6 +147,11 @@ class TacAuraDataConfig:
                 raise ValueError(f"data.{name}={value!r}; expected one of {choices}")
         if self.delta_joints < 0:
             raise ValueError(f"data.delta_joints={self.delta_joints}; expected >= 0")
+        if not math.isfinite(self.state_noise_std) or self.state_noise_std < 0 or self.state_noise_dims < 0:
+            raise ValueError(
+                f"data.state_noise_std={self.state_noise_std} must be finite and >= 0, "
+                f"data.state_noise_dims={self.state_noise_dims} >= 0"
+            )
         if self.tasks is not None:
             self.tasks = [str(t) for t in self.tasks]
             if not self.tasks or len(set(self.tasks)) != len(self.tasks):
@@ -317,7 +330,7 @@ class TacAuraDataset(Dataset):
         sample["future_tactile"] = self._tactile(data, np.minimum(future, length - 1))  # (K, S, C, Rt, Rt)
         sample["future_is_pad"] = torch.from_numpy(future >= length)
         state = data[STATE_KEY][t]  # (S,) raw
-        sample["state"] = p.state(state)
+        sample["state"] = p.state(self._noisy_state(state, gen))
         sample["actions"] = p.actions(data[ACTION_KEY][np.minimum(horizon, length - 1)], state)  # (H, A)
         sample["action_is_pad"] = torch.from_numpy(horizon >= length)
         for name, key in PASSTHROUGH_KEYS.items():
@@ -327,6 +340,17 @@ class TacAuraDataset(Dataset):
         sample["episode_index"] = torch.tensor(ep, dtype=torch.int64)
         sample["frame_index"] = torch.tensor(t, dtype=torch.int64)
         return sample
+
+    def _noisy_state(self, state: np.ndarray, gen: torch.Generator) -> np.ndarray:
+        """(S,) raw state, plus N(0, state_noise_std^2) on its first state_noise_dims dims in training."""
+        std, dims = self.config.state_noise_std, self.config.state_noise_dims
+        if not (self.train and std > 0):
+            return state
+        if dims > len(state):
+            raise ValueError(f"data.state_noise_dims={dims}: the data set's state has {len(state)} dims")
+        noisy = np.array(state, dtype=np.float32)  # a copy: arrow buffers are read-only
+        noisy[:dims] += std * torch.randn(dims, generator=gen).numpy()
+        return noisy
 
     def _policy_image(self, ep: int, data: dict, cam: str, t: int, gen: torch.Generator) -> torch.Tensor:
         augment = None

@@ -30,6 +30,8 @@ pin_memory: false
 cache_mb: 512.0         # per-worker budget of decoded episodes
 action_mode: absolute   # absolute | delta (7 joints relative to the state at t; gripper absolute)
 delta_joints: 7         # with action_mode=delta: the first 7 action dims (joints) relative to the state
+state_noise_std: 0.0    # training-only Gaussian noise on the state the policy reads (raw units, rad); 0 = off
+state_noise_dims: 7     # the first 7 state dims (the joints) get it, not the gripper
 shear_norm: shared      # shared (one scale for the 2-channel shear map) | per_channel
 tasks: null             # null = every task (one multi-task policy) | [task text, ...] (e.g. one policy per task)
 stats_dir: ${paths.output_dir}  # statistics the run computes go here, never into the data set

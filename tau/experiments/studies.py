@@ -195,6 +195,13 @@ LADDER = Study(
             "3: the privileged head at peak lr 3e-3, DART demonstrations",
             ("model=privileged", "optim.lr=3e-3", DART),
         ),
+        # copying the joint state (tau.sim.probe: this head's feedback gain on q is ~0.5, the MLP's ~0.2):
+        # training-only noise on the state it reads (0.05 rad on the joints)
+        Row(
+            "privileged_dart_lr3e-3_state_noise",
+            "3: the privileged head at peak lr 3e-3, state noise 0.05 rad in training, DART demonstrations",
+            ("model=privileged", "optim.lr=3e-3", "data.state_noise_std=0.05", DART),
+        ),
         # the same network without the flow objective (model.action_head=regression: the chunk's MSE, one pass)
         Row(
             "privileged_dart_regression",

@@ -115,6 +115,40 @@ def test_delta_stats_travel_into_the_run_dir(tiny_root, tmp_path):
     assert json.loads((tmp_path / "data_stats" / "delta_action_stats.json").read_text())["q99"]
 
 
+# ----------------------------------------------------------------------------- state_noise_std
+def test_state_noise_moves_the_joint_state_the_policy_reads_and_nothing_else(tiny_root):
+    clean, noisy = _dm(tiny_root, action_mode="delta"), _dm(tiny_root, action_mode="delta", state_noise_std=0.05)
+    ep, t = 1, 4
+    item = (_index(clean.train_dataset, ep, t), 1234)  # (index, draw seed), as the training sampler gives
+    a, b = clean.train_dataset[item], noisy.train_dataset[item]
+    assert torch.equal(a["actions"], b["actions"])  # the labels and their delta reference keep the measured state
+    lo, hi = (torch.tensor(clean.stats["observation.state"][k], dtype=torch.float32) for k in ("q01", "q99"))
+    shift = (b["state"] - a["state"]) * (hi - lo + 1e-6) / 2  # back to raw units (rad)
+    assert torch.all(shift[7:] == 0) and 0.005 < shift[:7].abs().max() < 0.3  # joints only, about 0.05 rad
+    assert torch.equal(noisy.train_dataset[item]["state"], b["state"])  # the draw seed fixes the noise
+    assert not torch.equal(noisy.train_dataset[(item[0], 99)]["state"], b["state"])
+
+
+def test_state_noise_is_training_only(tiny_root):
+    kw = dict(val_fraction=0.25, split_seed=0)
+    clean, noisy = _dm(tiny_root, **kw), _dm(tiny_root, state_noise_std=0.05, **kw)
+    torch.testing.assert_close(noisy.val_dataset[0]["state"], clean.val_dataset[0]["state"], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize(
+    "kw", [dict(state_noise_std=-0.1), dict(state_noise_std=float("nan")), dict(state_noise_dims=-1)]
+)
+def test_state_noise_refuses_bad_values(tiny_root, kw):
+    with pytest.raises(ValueError, match="state_noise"):
+        _dm(tiny_root, **kw)
+
+
+def test_state_noise_dims_beyond_the_state_are_named(tiny_root):
+    dm = _dm(tiny_root, state_noise_std=0.05, state_noise_dims=9)
+    with pytest.raises(ValueError, match="state_noise_dims=9: the data set's state has 8 dims"):
+        dm.train_dataset[(0, 1)]
+
+
 # ----------------------------------------------------------------------------- shear_norm
 def test_shared_shear_scale_keeps_the_shear_direction(tiny_root):
     shared, per = _dm(tiny_root, tactile_size=10), _dm(tiny_root, tactile_size=10, shear_norm="per_channel")
