@@ -48,6 +48,8 @@ class BCPolicy:
             raise ValueError(f"{d}: not a tau.sim.bc checkpoint ({BC_FILE} + {WEIGHTS_FILE}): {e}") from e
         c = rec["config"]
         self.tasks, self.action_horizon = list(rec["tasks"]), int(c["horizon"])
+        # the env its demonstrations were collected in: evaluation defaults to it, as for a τ checkpoint
+        self.sim_env = {k: c[k] for k in ("randomization", "camera_preset") if c.get(k)}
         self.norm = {k: np.asarray(rec[k], np.float32) for k in ("x_mean", "x_std", "y_mean", "y_std")}
         in_dim, out_dim = len(self.norm["x_mean"]), len(self.norm["y_mean"])
         if out_dim != self.action_horizon * 8:

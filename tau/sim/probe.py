@@ -4,6 +4,7 @@ joint state compare with the expert's, on held-out seeds. A ladder diagnostic (i
 well there and still fails closed loop".
 
     python -m tau.sim.probe ckpt=PATH [policy=ckpt|bc|zero tasks=all episodes=5 every=5 name=NAME out=DIR]
+    python -m tau.sim.probe table [out=DIR]      # -> <out>/probe.md from every <out>/*/probe.json
 
 The scripted expert drives the env as collection does (its label executed with `dart_std` execution
 noise, `tau.sim.experts.ExpertConfig`); the policy is queried on the live observation at every
@@ -226,12 +227,46 @@ def print_task(name: str, task: str, rec: dict) -> None:
     )
 
 
-def main(argv: list[str] | None = None) -> dict:
+def table(out: str | Path) -> str:
+    """<out>/probe.md from <out>/*/probe.json (one row per probe and task); returns the markdown."""
+    from tau.sim.evaluate import _atomic_write
+
+    out = Path(out)
+    results = [json.loads(p.read_text()) for p in sorted(out.glob("*/probe.json"))]
+    if not results:
+        raise FileNotFoundError(f"no {out}/*/probe.json; run `python -m tau.sim.probe ckpt=...` first")
+    ks = [str(k) for k in CHUNK_INDICES]
+    head = ["probe", "task", "expert done", *[f"err / lead k={k}" for k in ks], "gripper err", "gain sim", "gain state"]
+    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in results:
+        for task, rec in r["per_task"].items():
+            fit = rec["chunk_fit"]
+            cells = [f"{fit[k]['err_rms']:.3f} / {fit[k]['lead_expert_rms']:.3f}" if k in fit else "—" for k in ks]
+            grip = "—" if rec["gripper_err_rms"] is None else f"{rec['gripper_err_rms']:.4f}"
+            gains = [f"{rec[g]['diag_mean']:.2f}" for g in ("gain_sim", "gain_state")]
+            md.append(
+                "| "
+                + " | ".join([r["name"], task, f"{rec['completed']} / {rec['episodes']}", *cells, grip, *gains])
+                + " |"
+            )
+    md += ["", "Commands:", ""] + [
+        f"- {r['name']}: `{r['provenance']['command']}` at {r['provenance']['git_commit'][:12]}, {r['provenance']['wall_s']} s"
+        for r in results
+    ]
+    text = "\n".join(md) + "\n"
+    _atomic_write(out / "probe.md", text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> dict | None:
     from tau.sim.cli import parse_kv
     from tau.sim.gl import use_headless_gl
 
     use_headless_gl()  # before mujoco's first import
     argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "table":
+        print(table(parse_kv(ProbeConfig, ["policy=zero", *argv[1:]]).out))
+        return None
     cfg = parse_kv(ProbeConfig, argv)
     if cfg.policy in ("ckpt", "bc"):
         import torch

@@ -99,6 +99,21 @@ def test_policy_reloads_weights_only_and_predicts_the_trained_chunk(toy_run):
         policy.bind(TacAuraEnv(EnvConfig(task="plug_insertion", cameras=())), 0)
 
 
+def test_eval_of_the_mlp_defaults_to_the_env_its_demonstrations_came_from(toy_run):
+    """policy=bc without randomization= / camera_preset= evaluates where the MLP was trained (the recipe's
+    moderate, close), not the env defaults (wide, standard), as a τ checkpoint does."""
+    from tau.sim.bc import BCPolicy
+    from tau.sim.evaluate import EvalConfig, env_options
+
+    cfg, _ = toy_run
+    policy = BCPolicy(cfg.weights_dir)
+    assert policy.sim_env == {"randomization": cfg.randomization, "camera_preset": cfg.camera_preset}
+    assert env_options(EvalConfig(policy="bc", ckpt=str(cfg.weights_dir)), policy) == {
+        "randomization": "moderate",
+        "camera_preset": "close",
+    }
+
+
 def test_policy_refuses_a_directory_that_is_not_a_bc_checkpoint(tmp_path, toy_run):
     from safetensors.torch import load_file, save_file
 
