@@ -50,6 +50,7 @@ class ProbeConfig:
     tasks: "all" or a comma list. episodes: held-out seeds seed .. seed + episodes - 1 per task.
     every: query the policy every this many control steps. eps: the joint perturbation (rad).
     dart_std: the expert's execution noise while it drives (the recipe's DART rows: 0.01).
+    noise_scale: a flow policy's starting noise, as eval.py's (0: the deterministic sample).
     name, out: results go to <out>/<name>/probe.json.
     """
 
@@ -61,6 +62,7 @@ class ProbeConfig:
     every: int = 5
     eps: float = 0.02
     dart_std: float = 0.01
+    noise_scale: float = 1.0
     device: str = "cpu"
     name: str = "probe"
     out: str = "results/sim/ladder/probe"
@@ -185,7 +187,16 @@ def _build(cfg: ProbeConfig, task: str):
     from tau.sim.env import EnvConfig, TacAuraEnv
     from tau.sim.evaluate import EvalConfig, build_policy, env_options, render_size, resolve
 
-    ecfg = resolve(EvalConfig(policy=cfg.policy, ckpt=cfg.ckpt, tasks=task, workers=0, videos=0, device=cfg.device))
+    ecfg = EvalConfig(
+        policy=cfg.policy,
+        ckpt=cfg.ckpt,
+        tasks=task,
+        workers=0,
+        videos=0,
+        device=cfg.device,
+        noise_scale=cfg.noise_scale,
+    )
+    ecfg = resolve(ecfg)
     policy = build_policy(ecfg)
     cameras = tuple(getattr(policy, "cameras", ())) or EnvConfig.cameras
     if not getattr(policy, "reads_images", True):
