@@ -195,6 +195,12 @@ LADDER = Study(
             "3: the privileged head at peak lr 3e-3, DART demonstrations",
             ("model=privileged", "optim.lr=3e-3", DART),
         ),
+        # the two levers that lowered the head's chunk error most, together (4x the samples per step, 3x the lr)
+        Row(
+            "privileged_dart_b32_lr3e-3",
+            "3/6: the privileged head at batch 32 and peak lr 3e-3, DART demonstrations",
+            ("model=privileged", "data.batch_size=32", "optim.lr=3e-3", DART),
+        ),
         # copying the joint state (tau.sim.probe: this head's feedback gain on q is ~0.5, the MLP's ~0.2):
         # training-only noise on the state it reads (0.05 rad on the joints)
         Row(
