@@ -195,7 +195,7 @@ LADDER = Study(
             "3: the privileged head at peak lr 3e-3, DART demonstrations",
             ("model=privileged", "optim.lr=3e-3", DART),
         ),
-        # the two levers that lowered the head's chunk error most, together (4x the samples per step, 3x the lr)
+        # the two levers that raised the head's first stages most, together (4x the samples per step, 3x the lr)
         Row(
             "privileged_dart_b32_lr3e-3",
             "3/6: the privileged head at batch 32 and peak lr 3e-3, DART demonstrations",
