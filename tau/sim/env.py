@@ -135,7 +135,7 @@ class TacAuraEnv:
         self.t_step = 0
         self.physics_steps = 0  # since reset: the tactile clock of `advance`
         self.stages = [False, False, False]
-        return self._observe()
+        return self.observe()
 
     def step(self, action: np.ndarray) -> tuple[dict, dict]:
         a = np.asarray(action, dtype=float).reshape(8)
@@ -144,7 +144,7 @@ class TacAuraEnv:
         a = np.r_[np.clip(a[:7], robot.JOINT_MIN, robot.JOINT_MAX), np.clip(a[7], 0.0, robot.GRIPPER_MAX_WIDTH)]
         self.advance(a, self.substeps)
         self.t_step += 1
-        obs = self._observe()
+        obs = self.observe()
         success = self.stages[2]
         info = {
             "stage": int(sum(self.stages)),
@@ -201,11 +201,8 @@ class TacAuraEnv:
         return r.render().copy()
 
     def observe(self) -> dict:
-        """The observation of the current simulator state without stepping (`tau.sim.probe` re-reads it
-        after moving a joint; the tactile map is the latest one the last step sensed)."""
-        return self._observe()
-
-    def _observe(self) -> dict:
+        """The observation of the current simulator state (reset and step return it; `tau.sim.probe` re-reads
+        it after moving a joint without stepping: the tactile map is the latest one the last step sensed)."""
         images = {c: self.render(c) for c in self.cfg.cameras}
         return {"images": images, "tactile": self.tactile.read(), "state": self.state(), "task": self.spec.instruction}
 

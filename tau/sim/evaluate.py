@@ -447,13 +447,32 @@ def env_options(cfg: EvalConfig, policy) -> dict[str, str]:
     return out
 
 
+def make_env(cfg: EvalConfig, policy, task: str, variant_index: int = 0, videos: bool = False):
+    """The env a policy is evaluated in: its cameras, resolution and training env (`env_options`)."""
+    from tau.sim.env import EnvConfig, TacAuraEnv
+
+    cameras = tuple(getattr(policy, "cameras", ())) or EnvConfig.cameras  # render only what the policy reads
+    if not getattr(policy, "reads_images", True) and not videos:
+        cameras = ()  # a privileged policy without videos: no rendering (the outcome does not depend on it)
+    return TacAuraEnv(
+        EnvConfig(
+            task=task,
+            variant=cfg.variant,
+            variant_index=variant_index,
+            image_size=render_size(cfg, policy),
+            cameras=cameras,
+            max_steps=cfg.max_steps or None,
+            **env_options(cfg, policy),
+        )
+    )
+
+
 def _worker(job: dict) -> list[dict]:
     use_headless_gl()  # a spawned worker: before mujoco is first imported
     if job["cfg"]["policy"] in ("ckpt", "bc"):  # one thread per worker process (the experts need no torch)
         import torch
 
         torch.set_num_threads(1)
-    from tau.sim.env import EnvConfig, TacAuraEnv
     from tau.sim.registry import register_task, task_names
     from tau.sim.video import write_video
 
@@ -461,20 +480,8 @@ def _worker(job: dict) -> list[dict]:
         register_task(job["spec"])
     cfg = EvalConfig(**job["cfg"])
     policy = build_policy(cfg)
-    cameras = tuple(getattr(policy, "cameras", ())) or EnvConfig.cameras  # render only what the policy reads
-    if not getattr(policy, "reads_images", True) and not any(t < cfg.videos for t in job["trials"]):
-        cameras = ()  # a privileged policy without videos: no rendering (the outcome does not depend on it)
-    env = TacAuraEnv(
-        EnvConfig(
-            task=job["task"],
-            variant=cfg.variant,
-            variant_index=job["variant_index"],
-            image_size=render_size(cfg, policy),
-            cameras=cameras,
-            max_steps=cfg.max_steps or None,
-            **env_options(cfg, policy),
-        )
-    )
+    videos = any(t < cfg.videos for t in job["trials"])
+    env = make_env(cfg, policy, job["task"], job["variant_index"], videos=videos)
     executor = ChunkExecutor.from_config(cfg)
     out = []
     for trial in job["trials"]:

@@ -80,6 +80,11 @@ class ProbeConfig:
         parse_tasks(self.tasks)
 
 
+@dataclass(frozen=True)
+class ProbeTableConfig:
+    out: str = ProbeConfig.out
+
+
 def _predict(policy, obs: dict, seed: int) -> np.ndarray:
     """(H, 8) chunk; a flow policy's noise from `seed`, so repeated queries differ only by their input."""
     generator = getattr(policy, "generator", None)
@@ -184,8 +189,7 @@ def summarize_task(episodes: list[dict]) -> dict:
 
 
 def _build(cfg: ProbeConfig, task: str):
-    from tau.sim.env import EnvConfig, TacAuraEnv
-    from tau.sim.evaluate import EvalConfig, build_policy, env_options, render_size, resolve
+    from tau.sim.evaluate import EvalConfig, build_policy, make_env, resolve
 
     ecfg = EvalConfig(
         policy=cfg.policy,
@@ -198,11 +202,7 @@ def _build(cfg: ProbeConfig, task: str):
     )
     ecfg = resolve(ecfg)
     policy = build_policy(ecfg)
-    cameras = tuple(getattr(policy, "cameras", ())) or EnvConfig.cameras
-    if not getattr(policy, "reads_images", True):
-        cameras = ()
-    env_cfg = EnvConfig(task=task, image_size=render_size(ecfg, policy), cameras=cameras, **env_options(ecfg, policy))
-    return TacAuraEnv(env_cfg), policy
+    return make_env(ecfg, policy, task), policy
 
 
 def run(cfg: ProbeConfig, command: str | None = None) -> dict:
@@ -276,7 +276,7 @@ def main(argv: list[str] | None = None) -> dict | None:
     use_headless_gl()  # before mujoco's first import
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "table":
-        print(table(parse_kv(ProbeConfig, ["policy=zero", *argv[1:]]).out))
+        print(table(parse_kv(ProbeTableConfig, argv[1:]).out))
         return None
     cfg = parse_kv(ProbeConfig, argv)
     if cfg.policy in ("ckpt", "bc"):

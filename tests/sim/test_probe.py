@@ -75,3 +75,13 @@ def test_the_probe_command_measures_a_state_copying_policy(tmp_path):
     assert fit["lead_policy_rms"] == 0.0 and fit["err_rms"] == pytest.approx(fit["lead_expert_rms"])
     saved = json.loads((tmp_path / "zero" / "probe.json").read_text())
     assert saved["config"]["policy"] == "zero" and saved["provenance"]["command"].startswith("python -m tau.sim.probe")
+
+
+def test_the_table_lists_every_probe_and_its_command(tmp_path):
+    from tau.sim.probe import main
+
+    main(["policy=zero", "tasks=stamp_press", "episodes=1", "every=20", f"out={tmp_path}", "name=zero"])
+    assert main(["table", f"out={tmp_path}"]) is None
+    text = (tmp_path / "probe.md").read_text()
+    assert "| zero | stamp_press | 1 / 1 | 0.0" in text and "| 1.00 | 1.00 |" in text
+    assert "- zero: `python -m tau.sim.probe policy=zero" in text
