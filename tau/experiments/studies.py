@@ -235,6 +235,18 @@ LADDER = Study(
             "4: π0.5 (vision), delta joint actions at peak lr 3e-3, DART demonstrations",
             ("ablation=no_tactile", "data.action_mode=delta", "optim.lr=3e-3", DART),
         ),
+        # the head's best lever (4x the samples per step at the 3x peak lr) carried to vision
+        Row(
+            "pi05_dart_b32_lr3e-3",
+            "4/6: π0.5 (vision) at batch 32 and peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "data.batch_size=32", "optim.lr=3e-3", DART),
+        ),
+        # the patch-size lever: 8 px patches (12 x 12 tokens per camera at 96 px) against the tiny size's 16 (6 x 6)
+        Row(
+            "pi05_dart_lr3e-3_patch8",
+            "4: π0.5 (vision), 8 px patches at peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "backbone.vision.patch_size=8", "optim.lr=3e-3", DART),
+        ),
         Row(
             "tau_dart_regression",
             "τ-Wrist trained as a regressor, DART demonstrations",
