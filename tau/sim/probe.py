@@ -188,21 +188,15 @@ def summarize_task(episodes: list[dict]) -> dict:
     return out
 
 
-def _build(cfg: ProbeConfig, task: str):
+def build_for_task(policy: str, ckpt: str, task: str, device: str = "cpu", noise_scale: float = 1.0):
+    """(env, policy) for one task, as eval.py builds them (the policy's cameras, resolution and training env)."""
     from tau.sim.evaluate import EvalConfig, build_policy, make_env, resolve
 
-    ecfg = EvalConfig(
-        policy=cfg.policy,
-        ckpt=cfg.ckpt,
-        tasks=task,
-        workers=0,
-        videos=0,
-        device=cfg.device,
-        noise_scale=cfg.noise_scale,
+    ecfg = resolve(
+        EvalConfig(policy=policy, ckpt=ckpt, tasks=task, workers=0, videos=0, device=device, noise_scale=noise_scale)
     )
-    ecfg = resolve(ecfg)
-    policy = build_policy(ecfg)
-    return make_env(ecfg, policy, task), policy
+    built = build_policy(ecfg)
+    return make_env(ecfg, built, task), built
 
 
 def run(cfg: ProbeConfig, command: str | None = None) -> dict:
@@ -211,7 +205,7 @@ def run(cfg: ProbeConfig, command: str | None = None) -> dict:
     t0, prov = time.time(), provenance(command)
     per_task = {}
     for task in parse_tasks(cfg.tasks):
-        env, policy = _build(cfg, task)
+        env, policy = build_for_task(cfg.policy, cfg.ckpt, task, cfg.device, cfg.noise_scale)
         episodes = [probe_episode(env, policy, cfg.seed + i, cfg) for i in range(cfg.episodes)]
         env.close()
         per_task[task] = summarize_task(episodes)

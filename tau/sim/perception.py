@@ -1,0 +1,328 @@
+"""Does a vision policy's encoder see where the object is? Linear read-outs of the object's position from the
+image tokens a trained policy's action expert attends to, on held-out seeds. A ladder diagnostic (issue 14):
+it separates "the encoder does not localize the object" from "it does, and the action head does not use it".
+
+    python -m tau.sim.perception ckpt=PATH [tasks=all fit_episodes=20 episodes=10 every=5 name=NAME out=DIR]
+    python -m tau.sim.perception table [out=DIR]   # -> <out>/perception.md from every <out>/*/perception.json
+
+The scripted expert drives the env as collection does (DART `dart_std`), and at every `every`-th step the
+policy's image tokens (`embed_image`: SigLIP + projector, per camera, flattened) and the privileged object
+state (`tau.sim.collect.PRIVILEGED_LAYOUT`, recorded, never fed to the policy) are taken. A ridge read-out is
+fitted on `fit_episodes` expert episodes (seeds `fit_seed` + i; ours: neither the collection's seeds, 0 +,
+nor the evaluation's, 100000 +), its penalty chosen by leave-episodes-out cross-validation on those alone,
+and scored on `episodes` held-out ones (seeds `seed` + i, eval.py's). Quantities (mm, RMS of the 3-D error):
+
+- obj: the object's position in the workspace;
+- obj_tcp: the object minus the gripper's TCP (what a grasp must null), over all frames and over the
+  frames before the object is held (`pre`);
+- target: the hole / paper / board region.
+
+Read-outs compared: the fit set's mean (no input), the joint state, the trained encoder's tokens per camera
+and all cameras together, and the same encoder at its initialization (`init_seed`: what training added).
+Writes <out>/<name>/perception.json (config, provenance, per task); prints a line per task.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tau.sim.registry import parse_tasks
+
+# (name, PRIVILEGED_LAYOUT slice, mm per unit): positions in dm, the object-minus-TCP offset in cm
+QUANTITIES = (("obj", "obj_pos_dm", 100.0), ("obj_tcp", "obj_minus_tcp_cm", 10.0), ("target", "target_pos_dm", 100.0))
+ALPHAS = tuple(10.0**e for e in range(-4, 3))  # ridge penalties, relative to the mean squared feature norm (ours)
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Args:
+    ckpt: a τ / π0.5 vision checkpoint (a model with cameras). tasks: "all" or a comma list.
+    fit_episodes, fit_seed: the expert episodes the read-outs are fitted on (seeds fit_seed + i).
+    episodes, seed: the held-out episodes they are scored on (seeds seed + i; eval.py's).
+    every: take a frame every this many control steps. dart_std: the expert's execution noise (collection's).
+    folds: leave-episodes-out folds choosing the ridge penalty. init_seed: the seed of the untrained encoder.
+    name, out: results go to <out>/<name>/perception.json.
+    """
+
+    ckpt: str = ""
+    tasks: str = "all"
+    fit_episodes: int = 20
+    fit_seed: int = 300_000
+    episodes: int = 10
+    seed: int = 100_000
+    every: int = 5
+    dart_std: float = 0.01
+    folds: int = 5
+    init_seed: int = 0
+    device: str = "cpu"
+    name: str = "perception"
+    out: str = "results/sim/ladder/perception"
+
+    def __post_init__(self) -> None:
+        if not self.ckpt:
+            raise ValueError("perception: needs ckpt=PATH (a vision policy's checkpoint)")
+        if self.episodes < 1 or self.every < 1 or self.dart_std < 0:
+            raise ValueError(
+                f"perception: episodes={self.episodes}, every={self.every} must be >= 1, dart_std={self.dart_std} >= 0"
+            )
+        if not 2 <= self.folds <= self.fit_episodes:
+            raise ValueError(f"perception: folds={self.folds}; expected 2 <= folds <= fit_episodes={self.fit_episodes}")
+        if self.fit_seed < self.seed + self.episodes and self.seed < self.fit_seed + self.fit_episodes:
+            raise ValueError(
+                f"perception: fit seeds {self.fit_seed}.. and held-out seeds {self.seed}.. overlap; the read-outs "
+                "must be scored on episodes they were not fitted on"
+            )
+        parse_tasks(self.tasks)
+
+
+@dataclass(frozen=True)
+class PerceptionTableConfig:
+    out: str = PerceptionConfig.out
+
+
+# ------------------------------------------------------------------------------------- read-outs
+def ridge_fit_predict(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, alpha: float) -> np.ndarray:
+    """Ridge in dual form (features >> frames): x (N, D), y (N, Q) -> predictions (M, Q). Features and
+    targets are centred on the fit set; the penalty is alpha x the mean squared feature norm."""
+    mx, my = x_fit.mean(0), y_fit.mean(0)
+    a, b = x_fit - mx, x_test - mx
+    gram = a @ a.T  # (N, N)
+    scale = max(float(np.trace(gram)) / len(a), 1e-12)
+    coef = np.linalg.solve(gram + alpha * scale * np.eye(len(a)), y_fit - my)  # (N, Q)
+    return b @ (a.T @ coef) + my
+
+
+def choose_alpha(x: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int) -> float:
+    """The penalty of ALPHAS with the least leave-episodes-out squared error on the fit set alone."""
+    episodes = np.unique(groups)
+    assignment = {e: i % folds for i, e in enumerate(episodes)}
+    fold = np.array([assignment[g] for g in groups])
+    errors = []
+    for alpha in ALPHAS:
+        err = 0.0
+        for f in range(folds):
+            train, test = fold != f, fold == f
+            err += float(((ridge_fit_predict(x[train], y[train], x[test], alpha) - y[test]) ** 2).sum())
+        errors.append(err)
+    return ALPHAS[int(np.argmin(errors))]
+
+
+def rms_mm(pred: np.ndarray, true: np.ndarray, mm: float) -> float:
+    """RMS over frames of the 3-D error's norm, in mm."""
+    return float(np.sqrt(((pred - true) ** 2).sum(1).mean()) * mm)
+
+
+def score(fit: dict, test: dict, folds: int) -> dict:
+    """Per feature set and quantity: the held-out error (mm) of its ridge read-out; `mean` = no input.
+
+    fit / test: {"features": {set: (N, D)}, "targets": {quantity: (N, 3)}, "episode": (N,), "held": (N,) bool}.
+    """
+    out: dict = {"frames_fit": int(len(fit["episode"])), "frames_test": int(len(test["episode"]))}
+    pre = ~test["held"]
+    out["frames_test_pre"] = int(pre.sum())
+    results: dict = {}
+    for qname, _, mm in QUANTITIES:
+        y_fit, y_test = fit["targets"][qname], test["targets"][qname]
+        mean = np.broadcast_to(y_fit.mean(0), y_test.shape)
+        row = {"mean": _errors(mean, y_test, pre, mm, qname)}
+        for fname, x_fit in fit["features"].items():
+            alpha = choose_alpha(x_fit, y_fit, fit["episode"], folds)
+            pred = ridge_fit_predict(x_fit, y_fit, test["features"][fname], alpha)
+            row[fname] = {**_errors(pred, y_test, pre, mm, qname), "alpha": alpha}
+        results[qname] = row
+    out["rmse_mm"] = results
+    return out
+
+
+def _errors(pred: np.ndarray, true: np.ndarray, pre: np.ndarray, mm: float, qname: str) -> dict:
+    rec = {"all": rms_mm(pred, true, mm)}
+    if qname == "obj_tcp":
+        rec["pre"] = rms_mm(pred[pre], true[pre], mm) if pre.any() else None
+    return rec
+
+
+# ------------------------------------------------------------------------------------- frames
+class Encoders:
+    """The trained policy's image tokens per camera, and the same architecture at its initialization."""
+
+    def __init__(self, wrapper, init_seed: int) -> None:
+        import torch
+
+        from tau.models.base import build_model
+
+        self.policy = wrapper.policy  # tau.policy.TauPolicy
+        model = self.policy.model
+        if not self.policy.cameras or not hasattr(getattr(model, "backbone", None), "embed_image"):
+            raise ValueError(
+                f"perception: {type(model).__name__} reads no camera through a π0.5 backbone; it needs a vision policy"
+            )
+        spec = copy.deepcopy(self.policy.config["model"])
+        if isinstance(spec.get("backbone"), dict):
+            spec["backbone"]["init"] = None  # the architecture's own initialization, not a pretrained base
+        torch.manual_seed(init_seed)
+        self.init = build_model(spec, training=False).to(self.policy.device).eval()
+
+    def __call__(self, obs: dict) -> dict[str, np.ndarray]:
+        import torch
+
+        batch = self.policy.batch(obs)
+        feats = {}
+        with torch.no_grad():
+            for name, model in (("trained", self.policy.model), ("init", self.init)):
+                per_cam = [
+                    model.backbone.embed_image(batch["images"][c]).flatten().float().cpu().numpy()
+                    for c in self.policy.cameras
+                ]
+                if name == "trained":
+                    feats.update({f"trained_{c}": f for c, f in zip(self.policy.cameras, per_cam)})
+                feats[f"{name}_all"] = np.concatenate(per_cam)
+        feats["state"] = np.asarray(obs["state"], np.float64)
+        return feats
+
+
+def _targets(env) -> tuple[dict[str, np.ndarray], bool]:
+    from tau.sim.collect import PRIVILEGED_LAYOUT, privileged_vector
+
+    vec, offsets, start = privileged_vector(env), {}, 0
+    for key, n in PRIVILEGED_LAYOUT:
+        offsets[key] = slice(start, start + n)
+        start += n
+    return {q: np.asarray(vec[offsets[key]], np.float64) for q, key, _ in QUANTITIES}, bool(env.privileged()["held"])
+
+
+def expert_frames(env, encode, seeds: range, every: int, dart_std: float) -> dict:
+    """Frames of expert episodes at `seeds`: features, targets, episode index and whether the object is held."""
+    from tau.sim.experts import ExpertConfig
+    from tau.sim.registry import make_expert
+
+    feats, targets, episode, held = [], [], [], []
+    for seed in seeds:
+        obs = env.reset(seed)
+        expert = make_expert(env, ExpertConfig(dart_std=dart_std), seed)
+        for t in range(env.max_steps):
+            label = expert.act()
+            if t % every == 0:
+                feats.append(encode(obs))
+                tgt, is_held = _targets(env)
+                targets.append(tgt)
+                episode.append(seed)
+                held.append(is_held)
+            obs, info = env.step(expert.executed(label))
+            if info["success"]:
+                break
+    return {
+        "features": {k: np.stack([f[k] for f in feats]) for k in feats[0]},
+        "targets": {k: np.stack([t[k] for t in targets]) for k in targets[0]},
+        "episode": np.array(episode),
+        "held": np.array(held),
+    }
+
+
+def run(cfg: PerceptionConfig, command: str | None = None) -> dict:
+    from tau.sim.evaluate import _atomic_write, provenance
+    from tau.sim.probe import build_for_task
+
+    t0, prov = time.time(), provenance(command)
+    per_task = {}
+    for task in parse_tasks(cfg.tasks):
+        env, wrapper = build_for_task("ckpt", cfg.ckpt, task, cfg.device)
+        encode = Encoders(wrapper, cfg.init_seed)
+        fit = expert_frames(env, encode, range(cfg.fit_seed, cfg.fit_seed + cfg.fit_episodes), cfg.every, cfg.dart_std)
+        test = expert_frames(env, encode, range(cfg.seed, cfg.seed + cfg.episodes), cfg.every, cfg.dart_std)
+        env.close()
+        per_task[task] = score(fit, test, cfg.folds)
+        print_task(cfg.name, task, per_task[task])
+    result = {"name": cfg.name, "config": asdict(cfg), "per_task": per_task}
+    result["provenance"] = {**prov, "wall_s": round(time.time() - t0, 1)}
+    path = Path(cfg.out) / cfg.name / "perception.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_write(path, json.dumps(result, indent=1) + "\n")
+    print(f"wrote {path}")
+    return result
+
+
+# ------------------------------------------------------------------------------------- report
+def _cell(rec: dict, fset: str, qname: str, part: str = "all") -> str:
+    value = rec["rmse_mm"][qname].get(fset, {}).get(part)
+    return "—" if value is None else f"{value:.1f}"
+
+
+def _best_camera(rec: dict, qname: str, part: str) -> str:
+    cams = {k: v[part] for k, v in rec["rmse_mm"][qname].items() if k.startswith("trained_") and k != "trained_all"}
+    cams = {k: v for k, v in cams.items() if v is not None}
+    if not cams:
+        return "—"
+    best = min(cams, key=cams.get)
+    return f"{cams[best]:.1f} ({best.removeprefix('trained_')})"
+
+
+def print_task(name: str, task: str, rec: dict) -> None:
+    cells = ", ".join(
+        f"{q}: mean {_cell(rec, 'mean', q)} / state {_cell(rec, 'state', q)} / init {_cell(rec, 'init_all', q)} / "
+        f"trained {_cell(rec, 'trained_all', q)} mm"
+        for q, _, _ in QUANTITIES
+    )
+    print(f"{name} {task}: {rec['frames_fit']} fit / {rec['frames_test']} held-out frames; {cells}", flush=True)
+
+
+def table(out: str | Path) -> str:
+    """<out>/perception.md from <out>/*/perception.json (one row per checkpoint and task); returns the markdown."""
+    from tau.sim.evaluate import _atomic_write
+
+    out = Path(out)
+    results = [json.loads(p.read_text()) for p in sorted(out.glob("*/perception.json"))]
+    if not results:
+        raise FileNotFoundError(f"no {out}/*/perception.json; run `python -m tau.sim.perception ckpt=...` first")
+    cols = [("obj", "all"), ("obj_tcp", "pre"), ("target", "all")]
+    head = ["checkpoint", "task", "frames fit / held-out"]
+    for q, part in cols:
+        label = q if part == "all" else f"{q} before the grasp"
+        head += [f"{label}: mean / state / init / trained", f"{label}: best camera"]
+    md = [
+        "Held-out linear read-out error (mm, RMS of the 3-D error); mean = no input, state = the joint state, "
+        "init = the encoder before training, trained = its tokens from every camera.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for r in results:
+        for task, rec in r["per_task"].items():
+            cells = [r["name"], task, f"{rec['frames_fit']} / {rec['frames_test']}"]
+            for q, part in cols:
+                cells.append(" / ".join(_cell(rec, f, q, part) for f in ("mean", "state", "init_all", "trained_all")))
+                cells.append(_best_camera(rec, q, part))
+            md.append("| " + " | ".join(cells) + " |")
+    md += ["", "Commands:", ""] + [
+        f"- {r['name']}: `{r['provenance']['command']}` at {r['provenance']['git_commit'][:12]}, {r['provenance']['wall_s']} s"
+        for r in results
+    ]
+    text = "\n".join(md) + "\n"
+    _atomic_write(out / "perception.md", text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> dict | None:
+    from tau.sim.cli import parse_kv
+    from tau.sim.gl import use_headless_gl
+
+    use_headless_gl()  # before mujoco's first import
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "table":
+        print(table(parse_kv(PerceptionTableConfig, argv[1:]).out))
+        return None
+    cfg = parse_kv(PerceptionConfig, argv)
+    import torch
+
+    torch.set_num_threads(1)
+    return run(cfg, command=" ".join(["python -m tau.sim.perception", *argv]))
+
+
+if __name__ == "__main__":
+    main()
