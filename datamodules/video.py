@@ -159,6 +159,23 @@ class VideoFileWriter:
             self._container = None
 
 
+def codec_roundtrip(frame: np.ndarray, config: VideoConfig = VideoConfig(), fps: int = 10) -> np.ndarray:
+    """uint8 (H, W, 3) -> the same frame encoded and decoded as a data set stores its first frame (a keyframe):
+    what a policy trained on decoded video would have seen of this raw frame."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="tau_roundtrip_") as tmp:
+        path = Path(tmp) / "frame.mp4"
+        writer = VideoFileWriter(path, fps, frame.shape[0], frame.shape[1], config)
+        writer.append(frame[None])
+        writer.close()
+        reader = VideoFrameReader(path)
+        try:
+            return reader.read([0.0], fps)[0]  # (H, W, 3)
+        finally:
+            reader.close()
+
+
 _OPEN_READERS: weakref.WeakSet[VideoFrameReader] = weakref.WeakSet()
 _opened_since_collect = False  # a decoder was opened here since the last collection
 

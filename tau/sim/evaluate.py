@@ -91,6 +91,10 @@ class EvalConfig:
         distribution it was trained from, as openpi samples; 0 = start from zero, a deterministic chunk
         per observation). The draw comes from a generator seeded by the trial's seed, so an evaluation
         repeats exactly.
+    codec_roundtrip: policy=ckpt only: each camera frame the policy reads is first encoded and decoded
+        with the data sets' video codec (`datamodules.video.VideoConfig`: h264, crf 18, yuv420p; a keyframe,
+        as every second training frame is), so it sees what its training frames looked like rather than the
+        env's raw render (ours: a train/test match diagnostic; the videos and the outcome are the env's).
     """
 
     ckpt: str = ""
@@ -118,6 +122,7 @@ class EvalConfig:
     max_steps: int = 0  # 0 = each task's default
     url: str = ""
     noise_scale: float = 1.0
+    codec_roundtrip: bool = False
 
     def __post_init__(self):
         if self.policy not in POLICIES:
@@ -129,6 +134,8 @@ class EvalConfig:
                 f"EvalConfig.noise_scale={self.noise_scale}: expected >= 0, and only with policy=ckpt "
                 f"(a flow-matching checkpoint); got policy={self.policy}"
             )
+        if self.codec_roundtrip and self.policy not in ("auto", "ckpt"):
+            raise ValueError(f"EvalConfig.codec_roundtrip=true: only with policy=ckpt; got policy={self.policy}")
         if self.policy == "remote" and not self.url:
             raise ValueError("EvalConfig: policy=remote needs url=ws://HOST:PORT (a `python -m tau.serve` server)")
         if self.variant not in VARIANTS:
@@ -309,7 +316,9 @@ class _ZeroPolicy:
 
 
 class _CkptPolicy:
-    def __init__(self, ckpt: str, device: str, trust_pickle: bool = False, noise_scale: float = 1.0):
+    def __init__(
+        self, ckpt: str, device: str, trust_pickle: bool = False, noise_scale: float = 1.0, codec_roundtrip: bool = False
+    ):
         try:
             from tau.policy import load_policy
         except ImportError as e:
@@ -328,6 +337,7 @@ class _CkptPolicy:
         self.reads_privileged = "privileged" in getattr(self.policy, "input_keys", ())
         self.reads_images = bool(self.cameras) or not self.reads_privileged
         self.noise_scale = noise_scale
+        self.codec_roundtrip = codec_roundtrip
 
     def bind(self, env, seed: int) -> None:
         import torch
@@ -353,9 +363,16 @@ class _CkptPolicy:
         shape = model.noise_shape(1)
         return self.noise_scale * torch.randn(shape, generator=self.generator).to(self.policy.device)
 
+    def _frame(self, frame: np.ndarray) -> np.ndarray:
+        if not self.codec_roundtrip:
+            return frame
+        from datamodules.video import codec_roundtrip
+
+        return codec_roundtrip(np.asarray(frame, np.uint8))
+
     def predict_action(self, obs: dict) -> np.ndarray:
         if self.cameras:
-            obs = {**obs, "images": {c: obs["images"][c] for c in self.cameras}}
+            obs = {**obs, "images": {c: self._frame(obs["images"][c]) for c in self.cameras}}
         if self.reads_privileged:
             from tau.sim.collect import privileged_vector
 
@@ -365,7 +382,7 @@ class _CkptPolicy:
 
 def build_policy(cfg: EvalConfig):
     if cfg.policy == "ckpt":
-        return _CkptPolicy(cfg.ckpt, cfg.device, cfg.trust_pickle, cfg.noise_scale)
+        return _CkptPolicy(cfg.ckpt, cfg.device, cfg.trust_pickle, cfg.noise_scale, cfg.codec_roundtrip)
     if cfg.policy == "bc":
         from tau.sim.bc_policy import BCPolicy
 

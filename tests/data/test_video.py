@@ -34,3 +34,19 @@ def test_the_same_frames_encode_to_the_same_bytes(tmp_path):
         writer.close()
         digests.add(hashlib.sha256(path.read_bytes()).hexdigest())
     assert len(digests) == 1
+
+
+def test_a_roundtripped_frame_is_what_a_data_set_stores_as_its_first_frame(tmp_path):
+    """eval.py codec_roundtrip=true: the policy sees a raw render as its decoded training frames looked."""
+    from datamodules.video import VideoFrameReader, codec_roundtrip
+
+    frames = np.stack([tiny_image(0, t, 2, (32, 32)) for t in range(4)])  # (T, H, W, 3)
+    writer = VideoFileWriter(tmp_path / "ep.mp4", 10, 32, 32, VideoConfig())
+    writer.append(frames)
+    writer.close()
+    stored = VideoFrameReader(tmp_path / "ep.mp4").read([0.0], 10)[0]
+    out = codec_roundtrip(frames[0])
+    assert out.dtype == np.uint8 and out.shape == frames[0].shape
+    np.testing.assert_array_equal(out, stored)  # the keyframe a data set decodes, bit for bit
+    assert not np.array_equal(out, frames[0])  # lossy (yuv420p halves the chroma), yet close
+    assert np.abs(out.astype(int) - frames[0].astype(int)).mean() < 10

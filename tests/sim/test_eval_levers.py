@@ -288,3 +288,19 @@ def test_ladder_table_from_hand_made_results(tmp_path):
     assert "expert_blind" in RUNGS
     with pytest.raises(ValueError, match="unknown rung"):
         rung_args("expert_deaf", "R")
+
+
+def test_codec_roundtrip_is_for_checkpoints_and_passes_each_frame_through_the_codec(monkeypatch):
+    import tau.sim.evaluate as ev
+    from datamodules import video
+
+    with pytest.raises(ValueError, match="codec_roundtrip"):
+        ev.EvalConfig(policy="expert", codec_roundtrip=True)
+    seen = []
+    monkeypatch.setattr(video, "codec_roundtrip", lambda frame: seen.append(frame) or frame + 1)
+    policy = ev._CkptPolicy.__new__(ev._CkptPolicy)  # only the frame path, no checkpoint
+    frame = np.zeros((4, 4, 3), np.uint8)
+    policy.codec_roundtrip = False
+    assert policy._frame(frame) is frame and not seen
+    policy.codec_roundtrip = True
+    assert policy._frame(frame).max() == 1 and len(seen) == 1
