@@ -317,7 +317,12 @@ class _ZeroPolicy:
 
 class _CkptPolicy:
     def __init__(
-        self, ckpt: str, device: str, trust_pickle: bool = False, noise_scale: float = 1.0, codec_roundtrip: bool = False
+        self,
+        ckpt: str,
+        device: str,
+        trust_pickle: bool = False,
+        noise_scale: float = 1.0,
+        codec_roundtrip: bool = False,
     ):
         try:
             from tau.policy import load_policy
