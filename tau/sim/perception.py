@@ -2,7 +2,7 @@
 image tokens a trained policy's action expert attends to, on held-out seeds. A ladder diagnostic (issue 14):
 it separates "the encoder does not localize the object" from "it does, and the action head does not use it".
 
-    python -m tau.sim.perception ckpt=PATH [tasks=all fit_episodes=20 episodes=10 every=5 name=NAME out=DIR]
+    python -m tau.sim.perception ckpt=PATH [tasks=all fit_episodes=20 episodes=10 every=2 name=NAME out=DIR]
     python -m tau.sim.perception table [out=DIR]   # -> <out>/perception.md from every <out>/*/perception.json
 
 The scripted expert drives the env as collection does (DART `dart_std`), and at every `every`-th step the
@@ -13,9 +13,10 @@ nor the evaluation's, 100000 +), its penalty chosen by leave-episodes-out cross-
 and scored on `episodes` held-out ones (seeds `seed` + i, eval.py's). Quantities (mm, RMS of the 3-D error):
 
 - obj: the object's position in the workspace;
-- obj_tcp: the object minus the gripper's TCP (what a grasp must null), over all frames and over the
-  frames before the object is held (`pre`);
-- target: the hole / paper / board region.
+- obj_tcp: the object minus the gripper's TCP (what a grasp must null);
+- target: the hole / paper / board region;
+each over all frames and over the frames before the object is held (`pre`: the object rests where the
+scene placed it, which the joint state reveals only through the expert's approach).
 
 Read-outs compared: the fit set's mean (no input), the joint state, the trained encoder's tokens per camera
 and all cameras together, and the same encoder at its initialization (`init_seed`: what training added).
@@ -37,7 +38,7 @@ from tau.sim.registry import parse_tasks
 
 # (name, PRIVILEGED_LAYOUT slice, mm per unit): positions in dm, the object-minus-TCP offset in cm
 QUANTITIES = (("obj", "obj_pos_dm", 100.0), ("obj_tcp", "obj_minus_tcp_cm", 10.0), ("target", "target_pos_dm", 100.0))
-ALPHAS = tuple(10.0**e for e in range(-4, 3))  # ridge penalties, relative to the mean squared feature norm (ours)
+ALPHAS = tuple(10.0**e for e in range(-6, 4))  # ridge penalties, relative to the mean squared feature norm (ours)
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class PerceptionConfig:
     fit_seed: int = 300_000
     episodes: int = 10
     seed: int = 100_000
-    every: int = 5
+    every: int = 2
     dart_std: float = 0.01
     folds: int = 5
     init_seed: int = 0
@@ -131,21 +132,18 @@ def score(fit: dict, test: dict, folds: int) -> dict:
     for qname, _, mm in QUANTITIES:
         y_fit, y_test = fit["targets"][qname], test["targets"][qname]
         mean = np.broadcast_to(y_fit.mean(0), y_test.shape)
-        row = {"mean": _errors(mean, y_test, pre, mm, qname)}
+        row = {"mean": _errors(mean, y_test, pre, mm)}
         for fname, x_fit in fit["features"].items():
             alpha = choose_alpha(x_fit, y_fit, fit["episode"], folds)
             pred = ridge_fit_predict(x_fit, y_fit, test["features"][fname], alpha)
-            row[fname] = {**_errors(pred, y_test, pre, mm, qname), "alpha": alpha}
+            row[fname] = {**_errors(pred, y_test, pre, mm), "alpha": alpha}
         results[qname] = row
     out["rmse_mm"] = results
     return out
 
 
-def _errors(pred: np.ndarray, true: np.ndarray, pre: np.ndarray, mm: float, qname: str) -> dict:
-    rec = {"all": rms_mm(pred, true, mm)}
-    if qname == "obj_tcp":
-        rec["pre"] = rms_mm(pred[pre], true[pre], mm) if pre.any() else None
-    return rec
+def _errors(pred: np.ndarray, true: np.ndarray, pre: np.ndarray, mm: float) -> dict:
+    return {"all": rms_mm(pred, true, mm), "pre": rms_mm(pred[pre], true[pre], mm) if pre.any() else None}
 
 
 # ------------------------------------------------------------------------------------- frames
@@ -280,7 +278,7 @@ def table(out: str | Path) -> str:
     results = [json.loads(p.read_text()) for p in sorted(out.glob("*/perception.json"))]
     if not results:
         raise FileNotFoundError(f"no {out}/*/perception.json; run `python -m tau.sim.perception ckpt=...` first")
-    cols = [("obj", "all"), ("obj_tcp", "pre"), ("target", "all")]
+    cols = [("obj", "pre"), ("obj_tcp", "pre"), ("target", "all")]
     head = ["checkpoint", "task", "frames fit / held-out"]
     for q, part in cols:
         label = q if part == "all" else f"{q} before the grasp"

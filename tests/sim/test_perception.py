@@ -57,7 +57,7 @@ def test_score_separates_features_that_see_the_object_from_noise():
         mean = row["mean"]["all"]
         assert row["linear"]["all"] < 0.1 * mean  # the map is recovered on held-out frames
         assert 0.8 * mean < row["noise"]["all"] < 1.5 * mean  # noise predicts no better than the mean
-    assert rec["rmse_mm"]["obj_tcp"]["linear"]["pre"] is not None and "pre" not in rec["rmse_mm"]["obj"]["mean"]
+        assert row["linear"]["pre"] < 0.1 * row["mean"]["pre"]
 
 
 def test_the_pre_grasp_error_counts_only_frames_before_the_hold():
