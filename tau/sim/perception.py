@@ -89,29 +89,46 @@ class PerceptionTableConfig:
 
 
 # ------------------------------------------------------------------------------------- read-outs
+def gram(x: np.ndarray) -> np.ndarray:
+    """(N, D) features -> the (N, N) linear kernel, computed once per feature set (float32 products, float64 sum)."""
+    x32 = np.asarray(x, np.float32)
+    return (x32 @ x32.T).astype(np.float64)
+
+
+def kernel_ridge(k: np.ndarray, fit: np.ndarray, test: np.ndarray, y: np.ndarray, alphas) -> list[np.ndarray]:
+    """Ridge on features centred on the `fit` rows, from their kernel k (N, N) over every row.
+
+    fit, test: row indices; y (len(fit), Q). Returns one (len(test), Q) prediction per alpha; each penalty is
+    alpha x the mean squared centred feature norm of the fit rows. One eigendecomposition serves every alpha."""
+    row_mean = k[:, fit].mean(1)  # (N,) <x_i, mean_fit>
+    total = row_mean[fit].mean()  # |mean_fit|^2
+    centred = k - row_mean[:, None] - row_mean[None, :] + total  # <x_i - m, x_j - m>
+    k_ff, k_tf = centred[np.ix_(fit, fit)], centred[np.ix_(test, fit)]
+    evals, evecs = np.linalg.eigh(k_ff)
+    scale = max(float(np.trace(k_ff)) / len(fit), 1e-12)
+    y_mean = y.mean(0)
+    proj = evecs.T @ (y - y_mean)  # (F, Q)
+    return [k_tf @ (evecs @ (proj / (np.maximum(evals, 0.0) + a * scale)[:, None])) + y_mean for a in alphas]
+
+
 def ridge_fit_predict(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, alpha: float) -> np.ndarray:
-    """Ridge in dual form (features >> frames): x (N, D), y (N, Q) -> predictions (M, Q). Features and
-    targets are centred on the fit set; the penalty is alpha x the mean squared feature norm."""
-    mx, my = x_fit.mean(0), y_fit.mean(0)
-    a, b = x_fit - mx, x_test - mx
-    gram = a @ a.T  # (N, N)
-    scale = max(float(np.trace(gram)) / len(a), 1e-12)
-    coef = np.linalg.solve(gram + alpha * scale * np.eye(len(a)), y_fit - my)  # (N, Q)
-    return b @ (a.T @ coef) + my
+    """Ridge in dual form (features >> frames): x (N, D), y (N, Q) -> predictions (M, Q) for x_test (M, D)."""
+    k = gram(np.concatenate([x_fit, x_test]))
+    n = len(x_fit)
+    return kernel_ridge(k, np.arange(n), np.arange(n, len(k)), y_fit, [alpha])[0]
 
 
-def choose_alpha(x: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int) -> float:
-    """The penalty of ALPHAS with the least leave-episodes-out squared error on the fit set alone."""
+def choose_alpha(k: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int) -> float:
+    """The penalty of ALPHAS with the least leave-episodes-out squared error, from the fit rows' kernel k
+    (N, N) and targets y (N, Q) alone."""
     episodes = np.unique(groups)
     assignment = {e: i % folds for i, e in enumerate(episodes)}
     fold = np.array([assignment[g] for g in groups])
-    errors = []
-    for alpha in ALPHAS:
-        err = 0.0
-        for f in range(folds):
-            train, test = fold != f, fold == f
-            err += float(((ridge_fit_predict(x[train], y[train], x[test], alpha) - y[test]) ** 2).sum())
-        errors.append(err)
+    errors = np.zeros(len(ALPHAS))
+    for f in range(folds):
+        train, test = np.flatnonzero(fold != f), np.flatnonzero(fold == f)
+        for i, pred in enumerate(kernel_ridge(k, train, test, y[train], ALPHAS)):
+            errors[i] += float(((pred - y[test]) ** 2).sum())
     return ALPHAS[int(np.argmin(errors))]
 
 
@@ -128,14 +145,17 @@ def score(fit: dict, test: dict, folds: int) -> dict:
     out: dict = {"frames_fit": int(len(fit["episode"])), "frames_test": int(len(test["episode"]))}
     pre = ~test["held"]
     out["frames_test_pre"] = int(pre.sum())
+    n_fit, n_test = len(fit["episode"]), len(test["episode"])
+    fit_rows, test_rows = np.arange(n_fit), np.arange(n_fit, n_fit + n_test)
+    kernels = {f: gram(np.concatenate([x, test["features"][f]])) for f, x in fit["features"].items()}
     results: dict = {}
     for qname, _, mm in QUANTITIES:
         y_fit, y_test = fit["targets"][qname], test["targets"][qname]
         mean = np.broadcast_to(y_fit.mean(0), y_test.shape)
         row = {"mean": _errors(mean, y_test, pre, mm)}
-        for fname, x_fit in fit["features"].items():
-            alpha = choose_alpha(x_fit, y_fit, fit["episode"], folds)
-            pred = ridge_fit_predict(x_fit, y_fit, test["features"][fname], alpha)
+        for fname, k in kernels.items():
+            alpha = choose_alpha(k[np.ix_(fit_rows, fit_rows)], y_fit, fit["episode"], folds)
+            pred = kernel_ridge(k, fit_rows, test_rows, y_fit, [alpha])[0]
             row[fname] = {**_errors(pred, y_test, pre, mm), "alpha": alpha}
         results[qname] = row
     out["rmse_mm"] = results

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tau.sim.perception import QUANTITIES, choose_alpha, ridge_fit_predict, score
+from tau.sim.perception import QUANTITIES, choose_alpha, gram, ridge_fit_predict, score
 
 
 def _frames(n_episodes: int, per_episode: int, seed: int, dims: int = 64) -> dict:
@@ -43,9 +43,19 @@ def test_ridge_recovers_a_linear_map_in_dual_form():
 def test_the_penalty_is_chosen_larger_for_noise_than_for_signal():
     data = _frames(10, 12, seed=0)
     y, groups = data["targets"]["obj"], data["episode"]
-    assert choose_alpha(data["features"]["linear"], y, groups, folds=5) < choose_alpha(
-        data["features"]["noise"], y, groups, folds=5
-    )
+    alphas = {f: choose_alpha(gram(x), y, groups, folds=5) for f, x in data["features"].items()}
+    assert alphas["linear"] < alphas["noise"]
+
+
+def test_kernel_ridge_equals_the_primal_solution():
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(size=(30, 6)), rng.normal(size=(30, 2))
+    alpha = 0.3
+    xc = x[:20] - x[:20].mean(0)
+    scale = (xc**2).sum(1).mean()
+    w = np.linalg.solve(xc.T @ xc + alpha * scale * np.eye(6), xc.T @ (y[:20] - y[:20].mean(0)))
+    primal = (x[20:] - x[:20].mean(0)) @ w + y[:20].mean(0)
+    np.testing.assert_allclose(ridge_fit_predict(x[:20], y[:20], x[20:], alpha), primal, rtol=1e-5, atol=1e-6)
 
 
 def test_score_separates_features_that_see_the_object_from_noise():
