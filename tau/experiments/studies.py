@@ -247,6 +247,13 @@ LADDER = Study(
             "4: π0.5 (vision), 8 px patches at peak lr 3e-3, DART demonstrations",
             ("ablation=no_tactile", "backbone.vision.patch_size=8", "optim.lr=3e-3", DART),
         ),
+        # tau.sim.perception: the untrained tower's tokens locate the object better than the trained ones'
+        # (linear read-out on held-out seeds); the same row with the tower kept at its initialization
+        Row(
+            "pi05_dart_lr3e-3_frozen_vision",
+            "4: π0.5 (vision), the vision tower frozen at its initialization, peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "backbone.finetune.freeze_vision=true", "optim.lr=3e-3", DART),
+        ),
         Row(
             "tau_dart_regression",
             "τ-Wrist trained as a regressor, DART demonstrations",
