@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -71,11 +70,10 @@ def run(cfg: LadderConfig) -> None:
 def table(out: str | Path) -> str:
     """ladder.csv and ladder.md from results/sim/ladder/*/results.json; returns the markdown."""
     from tau.sim.evaluate import _atomic_write
+    from tau.sim.report import read_results
 
     out = Path(out)
-    results = [json.loads(p.read_text()) for p in sorted(out.glob("*/results.json"))]
-    if not results:
-        raise FileNotFoundError(f"no {out}/*/results.json; run `python -m tau.sim.ladder run` first")
+    results = read_results(out, "results.json", "python -m tau.sim.ladder run")
     order = {r: i for i, r in enumerate((*RUNGS, *BC_RUNGS))}
     results.sort(key=lambda r: (order.get(r["name"], len(order)), r["name"]))
     tasks = list(results[0]["per_task"])

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import copy
 import json
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -292,12 +291,9 @@ def print_task(name: str, task: str, rec: dict) -> None:
 
 def table(out: str | Path) -> str:
     """<out>/perception.md from <out>/*/perception.json (one row per checkpoint and task); returns the markdown."""
-    from tau.sim.evaluate import _atomic_write
+    from tau.sim.report import read_results, write_table
 
-    out = Path(out)
-    results = [json.loads(p.read_text()) for p in sorted(out.glob("*/perception.json"))]
-    if not results:
-        raise FileNotFoundError(f"no {out}/*/perception.json; run `python -m tau.sim.perception ckpt=...` first")
+    results = read_results(out, "perception.json", "python -m tau.sim.perception ckpt=...")
     cols = [("obj", "pre"), ("obj_tcp", "pre"), ("target", "all")]
     head = ["checkpoint", "task", "frames fit / held-out"]
     for q, part in cols:
@@ -317,29 +313,15 @@ def table(out: str | Path) -> str:
                 cells.append(" / ".join(_cell(rec, f, q, part) for f in ("mean", "state", "init_all", "trained_all")))
                 cells.append(_best_camera(rec, q, part))
             md.append("| " + " | ".join(cells) + " |")
-    md += ["", "Commands:", ""] + [
-        f"- {r['name']}: `{r['provenance']['command']}` at {r['provenance']['git_commit'][:12]}, {r['provenance']['wall_s']} s"
-        for r in results
-    ]
-    text = "\n".join(md) + "\n"
-    _atomic_write(out / "perception.md", text)
-    return text
+    return write_table(Path(out) / "perception.md", md, results)
 
 
 def main(argv: list[str] | None = None) -> dict | None:
-    from tau.sim.cli import parse_kv
-    from tau.sim.gl import use_headless_gl
+    from tau.sim.report import diagnostic_main
 
-    use_headless_gl()  # before mujoco's first import
-    argv = sys.argv[1:] if argv is None else argv
-    if argv and argv[0] == "table":
-        print(table(parse_kv(PerceptionTableConfig, argv[1:]).out))
-        return None
-    cfg = parse_kv(PerceptionConfig, argv)
-    import torch
-
-    torch.set_num_threads(1)
-    return run(cfg, command=" ".join(["python -m tau.sim.perception", *argv]))
+    return diagnostic_main(
+        argv, "tau.sim.perception", PerceptionConfig, PerceptionTableConfig, run, table, lambda cfg: True
+    )
 
 
 if __name__ == "__main__":

@@ -30,7 +30,6 @@ Legend: H chunk length, k chunk index, q joint state (7), a joint targets (7) + 
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -234,12 +233,9 @@ def print_task(name: str, task: str, rec: dict) -> None:
 
 def table(out: str | Path) -> str:
     """<out>/probe.md from <out>/*/probe.json (one row per probe and task); returns the markdown."""
-    from tau.sim.evaluate import _atomic_write
+    from tau.sim.report import read_results, write_table
 
-    out = Path(out)
-    results = [json.loads(p.read_text()) for p in sorted(out.glob("*/probe.json"))]
-    if not results:
-        raise FileNotFoundError(f"no {out}/*/probe.json; run `python -m tau.sim.probe ckpt=...` first")
+    results = read_results(out, "probe.json", "python -m tau.sim.probe ckpt=...")
     ks = [str(k) for k in CHUNK_INDICES]
     head = ["probe", "task", "expert done", *[f"err / lead k={k}" for k in ks], "gripper err", "gain sim", "gain state"]
     md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -254,30 +250,15 @@ def table(out: str | Path) -> str:
                 + " | ".join([r["name"], task, f"{rec['completed']} / {rec['episodes']}", *cells, grip, *gains])
                 + " |"
             )
-    md += ["", "Commands:", ""] + [
-        f"- {r['name']}: `{r['provenance']['command']}` at {r['provenance']['git_commit'][:12]}, {r['provenance']['wall_s']} s"
-        for r in results
-    ]
-    text = "\n".join(md) + "\n"
-    _atomic_write(out / "probe.md", text)
-    return text
+    return write_table(Path(out) / "probe.md", md, results)
 
 
 def main(argv: list[str] | None = None) -> dict | None:
-    from tau.sim.cli import parse_kv
-    from tau.sim.gl import use_headless_gl
+    from tau.sim.report import diagnostic_main
 
-    use_headless_gl()  # before mujoco's first import
-    argv = sys.argv[1:] if argv is None else argv
-    if argv and argv[0] == "table":
-        print(table(parse_kv(ProbeTableConfig, argv[1:]).out))
-        return None
-    cfg = parse_kv(ProbeConfig, argv)
-    if cfg.policy in ("ckpt", "bc"):
-        import torch
-
-        torch.set_num_threads(1)
-    return run(cfg, command=" ".join(["python -m tau.sim.probe", *argv]))
+    return diagnostic_main(
+        argv, "tau.sim.probe", ProbeConfig, ProbeTableConfig, run, table, lambda cfg: cfg.policy in ("ckpt", "bc")
+    )
 
 
 if __name__ == "__main__":
