@@ -117,18 +117,22 @@ def ridge_fit_predict(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, 
     return kernel_ridge(k, np.arange(n), np.arange(n, len(k)), y_fit, [alpha])[0]
 
 
-def choose_alpha(k: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int) -> float:
-    """The penalty of ALPHAS with the least leave-episodes-out squared error, from the fit rows' kernel k
-    (N, N) and targets y (N, Q) alone."""
+def choose_alphas(k: np.ndarray, ys: dict[str, np.ndarray], groups: np.ndarray, folds: int) -> dict[str, float]:
+    """Per target, the penalty of ALPHAS with the least leave-episodes-out squared error, from the fit rows'
+    kernel k (N, N) and targets ys {name: (N, Q)} alone; one eigendecomposition per fold serves every target."""
     episodes = np.unique(groups)
     assignment = {e: i % folds for i, e in enumerate(episodes)}
     fold = np.array([assignment[g] for g in groups])
-    errors = np.zeros(len(ALPHAS))
+    names = list(ys)
+    y = np.concatenate([ys[n] for n in names], axis=1)  # (N, sum Q)
+    cols = np.cumsum([0] + [ys[n].shape[1] for n in names])
+    errors = np.zeros((len(names), len(ALPHAS)))
     for f in range(folds):
         train, test = np.flatnonzero(fold != f), np.flatnonzero(fold == f)
         for i, pred in enumerate(kernel_ridge(k, train, test, y[train], ALPHAS)):
-            errors[i] += float(((pred - y[test]) ** 2).sum())
-    return ALPHAS[int(np.argmin(errors))]
+            sq = (pred - y[test]) ** 2
+            errors[:, i] += [sq[:, cols[j] : cols[j + 1]].sum() for j in range(len(names))]
+    return {n: ALPHAS[int(np.argmin(errors[j]))] for j, n in enumerate(names)}
 
 
 def rms_mm(pred: np.ndarray, true: np.ndarray, mm: float) -> float:
@@ -147,13 +151,17 @@ def score(fit: dict, test: dict, folds: int) -> dict:
     n_fit, n_test = len(fit["episode"]), len(test["episode"])
     fit_rows, test_rows = np.arange(n_fit), np.arange(n_fit, n_fit + n_test)
     kernels = {f: gram(np.concatenate([x, test["features"][f]])) for f, x in fit["features"].items()}
+    alphas = {
+        f: choose_alphas(k[np.ix_(fit_rows, fit_rows)], fit["targets"], fit["episode"], folds)
+        for f, k in kernels.items()
+    }
     results: dict = {}
     for qname, _, mm in QUANTITIES:
         y_fit, y_test = fit["targets"][qname], test["targets"][qname]
         mean = np.broadcast_to(y_fit.mean(0), y_test.shape)
         row = {"mean": _errors(mean, y_test, pre, mm)}
         for fname, k in kernels.items():
-            alpha = choose_alpha(k[np.ix_(fit_rows, fit_rows)], y_fit, fit["episode"], folds)
+            alpha = alphas[fname][qname]
             pred = kernel_ridge(k, fit_rows, test_rows, y_fit, [alpha])[0]
             row[fname] = {**_errors(pred, y_test, pre, mm), "alpha": alpha}
         results[qname] = row
@@ -204,14 +212,19 @@ class Encoders:
         return feats
 
 
-def _targets(env) -> tuple[dict[str, np.ndarray], bool]:
-    from tau.sim.collect import PRIVILEGED_LAYOUT, privileged_vector
+def _layout_slices() -> dict[str, slice]:
+    """PRIVILEGED_LAYOUT's names -> their slices of the privileged vector."""
+    from tau.sim.collect import PRIVILEGED_LAYOUT
 
-    vec, offsets, start = privileged_vector(env), {}, 0
-    for key, n in PRIVILEGED_LAYOUT:
-        offsets[key] = slice(start, start + n)
-        start += n
-    return {q: np.asarray(vec[offsets[key]], np.float64) for q, key, _ in QUANTITIES}, bool(env.privileged()["held"])
+    ends = np.cumsum([n for _, n in PRIVILEGED_LAYOUT])
+    return {key: slice(int(end - n), int(end)) for (key, n), end in zip(PRIVILEGED_LAYOUT, ends)}
+
+
+def _targets(env, slices: dict[str, slice]) -> tuple[dict[str, np.ndarray], bool]:
+    from tau.sim.collect import privileged_vector
+
+    vec = privileged_vector(env)
+    return {q: np.asarray(vec[slices[key]], np.float64) for q, key, _ in QUANTITIES}, bool(env.privileged()["held"])
 
 
 def expert_frames(env, encode, seeds: range, every: int, dart_std: float) -> dict:
@@ -219,6 +232,7 @@ def expert_frames(env, encode, seeds: range, every: int, dart_std: float) -> dic
     from tau.sim.experts import ExpertConfig
     from tau.sim.registry import make_expert
 
+    slices = _layout_slices()
     feats, targets, episode, held = [], [], [], []
     for seed in seeds:
         obs = env.reset(seed)
@@ -227,7 +241,7 @@ def expert_frames(env, encode, seeds: range, every: int, dart_std: float) -> dic
             label = expert.act()
             if t % every == 0:
                 feats.append(encode(obs))
-                tgt, is_held = _targets(env)
+                tgt, is_held = _targets(env, slices)
                 targets.append(tgt)
                 episode.append(seed)
                 held.append(is_held)

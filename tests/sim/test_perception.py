@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tau.sim.perception import QUANTITIES, choose_alpha, gram, ridge_fit_predict, score
+from tau.sim.perception import QUANTITIES, choose_alphas, gram, ridge_fit_predict, score
 
 
 def _frames(n_episodes: int, per_episode: int, seed: int, dims: int = 64) -> dict:
@@ -43,7 +43,7 @@ def test_ridge_recovers_a_linear_map_in_dual_form():
 def test_the_penalty_is_chosen_larger_for_noise_than_for_signal():
     data = _frames(10, 12, seed=0)
     y, groups = data["targets"]["obj"], data["episode"]
-    alphas = {f: choose_alpha(gram(x), y, groups, folds=5) for f, x in data["features"].items()}
+    alphas = {f: choose_alphas(gram(x), {"obj": y}, groups, folds=5)["obj"] for f, x in data["features"].items()}
     assert alphas["linear"] < alphas["noise"]
 
 
