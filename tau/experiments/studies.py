@@ -254,6 +254,18 @@ LADDER = Study(
             "4: π0.5 (vision), the vision tower frozen at its initialization, peak lr 3e-3, DART demonstrations",
             ("ablation=no_tactile", "backbone.finetune.freeze_vision=true", "optim.lr=3e-3", DART),
         ),
+        # the tower overfits (tau.sim.perception: trained tokens locate the object worse than at initialization);
+        # π0.5's image augmentation (data.augment: 95 % crop and ±5° on the fixed cameras, colour jitter on all)
+        Row(
+            "pi05_dart_lr3e-3_augment",
+            "4: π0.5 (vision) with π0.5's image augmentation, peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "data.augment=true", "optim.lr=3e-3", DART),
+        ),
+        Row(
+            "pi05_dart_b32_lr3e-3_augment",
+            "4/6: π0.5 (vision) with π0.5's image augmentation, batch 32 and peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "data.augment=true", "data.batch_size=32", "optim.lr=3e-3", DART),
+        ),
         Row(
             "tau_dart_regression",
             "τ-Wrist trained as a regressor, DART demonstrations",
