@@ -30,13 +30,28 @@ def make_mlp(in_dim: int, out_dim: int, hidden: int, depth: int):
     return nn.Sequential(*layers, nn.Linear(width, out_dim))
 
 
+def object_error(seed: int, mm: float) -> np.ndarray:
+    """(3,) metres: `mm` millimetres in the table plane, its direction drawn from the trial's seed."""
+    angle = np.random.default_rng([seed, 0x0B7E]).uniform(0.0, 2.0 * np.pi)
+    return np.array([np.cos(angle), np.sin(angle), 0.0]) * mm / 1000.0
+
+
 class BCPolicy:
     """`eval.py policy=bc ckpt=DIR`: the saved MLP behind the eval policy interface (reads the env's
-    privileged state, no image). Loads weights only (safetensors) and checks every shape."""
+    privileged state, no image). Loads weights only (safetensors) and checks every shape.
+
+    object_error_mm: the object's position in the state it reads is displaced by this many mm, in a
+    direction of the table plane drawn per trial from the trial's seed and held for the trial (ours: the
+    perception-error budget, what a vision encoder that locates the object this far off would feed an
+    otherwise good controller; 0 = the true state)."""
 
     reads_images = False
 
-    def __init__(self, ckpt: str | Path):
+    def __init__(self, ckpt: str | Path, object_error_mm: float = 0.0):
+        if not (np.isfinite(object_error_mm) and object_error_mm >= 0):
+            raise ValueError(f"BCPolicy: object_error_mm={object_error_mm}; expected a finite value >= 0 (mm)")
+        self.object_error_mm = float(object_error_mm)
+        self.offset = np.zeros(3)
         import torch
         from safetensors.torch import load_file
 
@@ -64,12 +79,14 @@ class BCPolicy:
         if env.spec.name not in self.tasks:
             raise ValueError(f"policy=bc was trained on tasks {self.tasks}; the env runs {env.spec.name!r}")
         self.env, self.task = env, self.tasks.index(env.spec.name)
+        self.offset = object_error(seed, self.object_error_mm)
 
     def predict_action(self, obs: dict) -> np.ndarray:
-        from tau.sim.collect import privileged_vector
+        from tau.sim.collect import displace_object, privileged_vector
 
         state = np.asarray(obs["state"], np.float32)[None]  # (1, 8)
-        x = features(state, privileged_vector(self.env)[None], np.array([self.task]), len(self.tasks))  # (1, D)
+        privileged = displace_object(privileged_vector(self.env), self.offset)[None]  # (1, P)
+        x = features(state, privileged, np.array([self.task]), len(self.tasks))  # (1, D)
         with self.torch.no_grad():
             y = self.net(self.torch.from_numpy((x - self.norm["x_mean"]) / self.norm["x_std"]))[0].numpy()
         return (y * self.norm["y_std"] + self.norm["y_mean"]).reshape(self.action_horizon, 8)  # (H, 8)

@@ -203,6 +203,21 @@ def privileged_vector(env: TacAuraEnv) -> np.ndarray | None:
     return vec
 
 
+def privileged_slices() -> dict[str, slice]:
+    """PRIVILEGED_LAYOUT's names -> their slices of the privileged vector."""
+    ends = np.cumsum([n for _, n in PRIVILEGED_LAYOUT])
+    return {key: slice(int(end - n), int(end)) for (key, n), end in zip(PRIVILEGED_LAYOUT, ends)}
+
+
+def displace_object(vec: np.ndarray, offset_m: np.ndarray) -> np.ndarray:
+    """A privileged vector (PRIVILEGED_DIM,) whose object is read `offset_m` (3,) metres off: obj_pos_dm and
+    obj_minus_tcp_cm move together, as a perception error of the object's position would move them."""
+    out, s = np.array(vec, dtype=np.float32, copy=True), privileged_slices()
+    out[s["obj_pos_dm"]] += offset_m * 10.0
+    out[s["obj_minus_tcp_cm"]] += offset_m * 100.0
+    return out
+
+
 def records_privileged(env_cfgs: list[EnvConfig]) -> bool:
     """Whether every task of a collection has the privileged object state (`privileged_vector`)."""
     for task in dict.fromkeys(c.task for c in env_cfgs):

@@ -36,6 +36,7 @@ import contextlib
 import csv
 import dataclasses
 import json
+import math
 import os
 import platform
 import subprocess
@@ -95,6 +96,9 @@ class EvalConfig:
         with the data sets' video codec (`datamodules.video.VideoConfig`: h264, crf 18, yuv420p; a keyframe,
         as every second training frame is), so it sees what its training frames looked like rather than the
         env's raw render (ours: a train/test match diagnostic; the videos and the outcome are the env's).
+    object_error_mm: policy=bc only: the MLP reads the object's position displaced by this many mm in the
+        table plane, a direction per trial from its seed (ours: the perception-error budget of ladder rung
+        3b, `tau.sim.bc_policy.BCPolicy`; 0 = the true state).
     """
 
     ckpt: str = ""
@@ -123,6 +127,7 @@ class EvalConfig:
     url: str = ""
     noise_scale: float = 1.0
     codec_roundtrip: bool = False
+    object_error_mm: float = 0.0
 
     def __post_init__(self):
         if self.policy not in POLICIES:
@@ -136,6 +141,12 @@ class EvalConfig:
             )
         if self.codec_roundtrip and self.policy not in ("auto", "ckpt"):
             raise ValueError(f"EvalConfig.codec_roundtrip=true: only with policy=ckpt; got policy={self.policy}")
+        if self.object_error_mm and self.policy != "bc":
+            raise ValueError(
+                f"EvalConfig.object_error_mm={self.object_error_mm}: only with policy=bc; got {self.policy}"
+            )
+        if not (math.isfinite(self.object_error_mm) and self.object_error_mm >= 0):
+            raise ValueError(f"EvalConfig.object_error_mm={self.object_error_mm}; expected a finite value >= 0 (mm)")
         if self.policy == "remote" and not self.url:
             raise ValueError("EvalConfig: policy=remote needs url=ws://HOST:PORT (a `python -m tau.serve` server)")
         if self.variant not in VARIANTS:
@@ -391,7 +402,7 @@ def build_policy(cfg: EvalConfig):
     if cfg.policy == "bc":
         from tau.sim.bc_policy import BCPolicy
 
-        return BCPolicy(cfg.ckpt)
+        return BCPolicy(cfg.ckpt, cfg.object_error_mm)
     if cfg.policy == "remote":
         from tau.serve.client import RemotePolicy
 

@@ -212,14 +212,6 @@ class Encoders:
         return feats
 
 
-def _layout_slices() -> dict[str, slice]:
-    """PRIVILEGED_LAYOUT's names -> their slices of the privileged vector."""
-    from tau.sim.collect import PRIVILEGED_LAYOUT
-
-    ends = np.cumsum([n for _, n in PRIVILEGED_LAYOUT])
-    return {key: slice(int(end - n), int(end)) for (key, n), end in zip(PRIVILEGED_LAYOUT, ends)}
-
-
 def _targets(env, slices: dict[str, slice]) -> tuple[dict[str, np.ndarray], bool]:
     from tau.sim.collect import privileged_vector
 
@@ -229,10 +221,11 @@ def _targets(env, slices: dict[str, slice]) -> tuple[dict[str, np.ndarray], bool
 
 def expert_frames(env, encode, seeds: range, every: int, dart_std: float) -> dict:
     """Frames of expert episodes at `seeds`: features, targets, episode index and whether the object is held."""
+    from tau.sim.collect import privileged_slices
     from tau.sim.experts import ExpertConfig
     from tau.sim.registry import make_expert
 
-    slices = _layout_slices()
+    slices = privileged_slices()
     feats, targets, episode, held = [], [], [], []
     for seed in seeds:
         obs = env.reset(seed)

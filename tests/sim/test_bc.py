@@ -156,3 +156,52 @@ def test_collection_stops_after_collects_failure_budget(monkeypatch):
     with pytest.raises(RuntimeError, match=r"stamp_press: the expert failed on seeds \[0, 1, 2, 3, 4, 5\]"):
         _collect_task(("stamp_press", cfg))
     assert calls == list(range(collect.failure_budget(4, 0.0) + 1))
+
+
+def test_displace_object_moves_the_object_and_its_offset_to_the_tcp_together():
+    from tau.sim.collect import PRIVILEGED_DIM, displace_object, privileged_slices
+
+    vec, s = np.arange(PRIVILEGED_DIM, dtype=np.float32), privileged_slices()
+    out = displace_object(vec, np.array([0.01, -0.02, 0.0]))  # 10 mm in x, -20 mm in y
+    np.testing.assert_allclose(out[s["obj_pos_dm"]] - vec[s["obj_pos_dm"]], [0.1, -0.2, 0.0], atol=1e-6)
+    np.testing.assert_allclose(out[s["obj_minus_tcp_cm"]] - vec[s["obj_minus_tcp_cm"]], [1.0, -2.0, 0.0], atol=1e-6)
+    moved = np.zeros(PRIVILEGED_DIM, bool)
+    moved[s["obj_pos_dm"]] = moved[s["obj_minus_tcp_cm"]] = True
+    assert np.array_equal(out[~moved], vec[~moved]) and vec[0] == 0  # the rest, and the input, untouched
+
+
+def test_object_error_is_the_asked_distance_in_the_table_plane_fixed_by_the_seed():
+    from tau.sim.bc_policy import object_error
+
+    offsets = np.stack([object_error(seed, 10.0) for seed in range(100_000, 100_050)])  # (50, 3) m
+    np.testing.assert_allclose(np.linalg.norm(offsets, axis=1), 0.010, rtol=1e-9)
+    assert np.all(offsets[:, 2] == 0) and np.array_equal(offsets[0], object_error(100_000, 10.0))
+    angles = np.arctan2(offsets[:, 1], offsets[:, 0])
+    assert np.ptp(angles) > np.pi  # directions spread over the plane, not one fixed bias
+    assert np.array_equal(object_error(7, 0.0), np.zeros(3))
+
+
+def test_policy_reads_the_displaced_object_and_eval_refuses_it_elsewhere(toy_run, monkeypatch):
+    import tau.sim.collect as collect
+    from tau.sim.bc import BCPolicy
+    from tau.sim.bc_policy import object_error
+    from tau.sim.env import EnvConfig, TacAuraEnv
+    from tau.sim.evaluate import EvalConfig, build_policy
+
+    cfg, _ = toy_run
+    env = TacAuraEnv(EnvConfig(task="usb_insertion", cameras=()))
+    obs = env.reset(100_001)
+    off = build_policy(EvalConfig(policy="bc", ckpt=str(cfg.weights_dir), object_error_mm=20))
+    true = BCPolicy(cfg.weights_dir)
+    off.bind(env, 100_001)
+    true.bind(env, 100_001)
+    chunk_off, chunk_true = off.predict_action(obs), true.predict_action(obs)  # (H, 8) each
+    assert not np.allclose(chunk_off, chunk_true)
+    # the displaced policy predicts what the true one predicts from an env whose object sits 20 mm away
+    displaced = collect.displace_object(collect.privileged_vector(env), object_error(100_001, 20.0))
+    monkeypatch.setattr(collect, "privileged_vector", lambda _env: displaced)
+    np.testing.assert_allclose(true.predict_action(obs), chunk_off, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="only with policy=bc"):
+        EvalConfig(policy="expert", object_error_mm=5)
+    with pytest.raises(ValueError, match="expected a finite value >= 0"):
+        EvalConfig(policy="bc", ckpt=str(cfg.weights_dir), object_error_mm=-1)
