@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,6 +68,14 @@ def run(cfg: LadderConfig) -> None:
         print(f"{rung}: {result['provenance']['wall_s']} s", flush=True)
 
 
+def _natural(name: str) -> tuple:
+    """Sort key that orders the numbers in a name by value (err2.5mm before err10mm)."""
+    return tuple(
+        (0, float(p), "") if re.fullmatch(r"\d+(\.\d+)?", p) else (1, 0.0, p)
+        for p in re.split(r"(\d+(?:\.\d+)?)", name)
+    )
+
+
 def table(out: str | Path) -> str:
     """ladder.csv and ladder.md from results/sim/ladder/*/results.json; returns the markdown."""
     from tau.sim.evaluate import _atomic_write
@@ -75,7 +84,7 @@ def table(out: str | Path) -> str:
     out = Path(out)
     results = read_results(out, "results.json", "python -m tau.sim.ladder run")
     order = {r: i for i, r in enumerate((*RUNGS, *BC_RUNGS))}
-    results.sort(key=lambda r: (order.get(r["name"], len(order)), r["name"]))
+    results.sort(key=lambda r: (order.get(r["name"], len(order)), _natural(r["name"])))
     tasks = list(results[0]["per_task"])
     header = ["rung", *[results[0]["per_task"][t]["display"] for t in tasks], "avg", "wall_s", "command", "git_commit"]
     rows, md = [], []

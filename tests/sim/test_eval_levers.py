@@ -304,3 +304,17 @@ def test_codec_roundtrip_is_for_checkpoints_and_passes_each_frame_through_the_co
     assert policy._frame(frame) is frame and not seen
     policy.codec_roundtrip = True
     assert policy._frame(frame).max() == 1 and len(seen) == 1
+
+
+def test_ladder_table_orders_the_numbers_in_row_names_by_value():
+    from tau.sim.ladder import _natural
+
+    names = ["bc_dart_err10mm", "bc_dart_err2.5mm", "bc_dart_err0mm", "head_r10", "head_r1_ns0", "head_r5"]
+    assert sorted(names, key=_natural) == [
+        "bc_dart_err0mm",
+        "bc_dart_err2.5mm",
+        "bc_dart_err10mm",
+        "head_r1_ns0",
+        "head_r5",
+        "head_r10",
+    ]
