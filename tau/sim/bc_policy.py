@@ -36,6 +36,14 @@ def object_error(seed: int, mm: float) -> np.ndarray:
     return np.array([np.cos(angle), np.sin(angle), 0.0]) * mm / 1000.0
 
 
+def object_noise(rng: np.random.Generator, rms_mm: float) -> np.ndarray:
+    """(3,) metres: a Gaussian draw in the table plane whose 2-D norm has RMS `rms_mm` millimetres."""
+    if rms_mm == 0:
+        return np.zeros(3)
+    xy = rng.normal(0.0, rms_mm / np.sqrt(2.0), size=2)
+    return np.array([xy[0], xy[1], 0.0]) / 1000.0
+
+
 class BCPolicy:
     """`eval.py policy=bc ckpt=DIR`: the saved MLP behind the eval policy interface (reads the env's
     privileged state, no image). Loads weights only (safetensors) and checks every shape.
@@ -43,15 +51,19 @@ class BCPolicy:
     object_error_mm: the object's position in the state it reads is displaced by this many mm, in a
     direction of the table plane drawn per trial from the trial's seed and held for the trial (ours: the
     perception-error budget, what a vision encoder that locates the object this far off would feed an
-    otherwise good controller; 0 = the true state)."""
+    otherwise good controller; 0 = the true state).
+    object_noise_mm: on top, a fresh Gaussian error in the table plane at every query (chunk), RMS this
+    many mm, drawn from a generator seeded by the trial's seed (an encoder whose error varies from frame
+    to frame rather than a bias; 0 = none)."""
 
     reads_images = False
 
-    def __init__(self, ckpt: str | Path, object_error_mm: float = 0.0):
-        if not (np.isfinite(object_error_mm) and object_error_mm >= 0):
-            raise ValueError(f"BCPolicy: object_error_mm={object_error_mm}; expected a finite value >= 0 (mm)")
-        self.object_error_mm = float(object_error_mm)
-        self.offset = np.zeros(3)
+    def __init__(self, ckpt: str | Path, object_error_mm: float = 0.0, object_noise_mm: float = 0.0):
+        for name, mm in (("object_error_mm", object_error_mm), ("object_noise_mm", object_noise_mm)):
+            if not (np.isfinite(mm) and mm >= 0):
+                raise ValueError(f"BCPolicy: {name}={mm}; expected a finite value >= 0 (mm)")
+        self.object_error_mm, self.object_noise_mm = float(object_error_mm), float(object_noise_mm)
+        self.offset, self.rng = np.zeros(3), np.random.default_rng(0)
         import torch
         from safetensors.torch import load_file
 
@@ -80,12 +92,14 @@ class BCPolicy:
             raise ValueError(f"policy=bc was trained on tasks {self.tasks}; the env runs {env.spec.name!r}")
         self.env, self.task = env, self.tasks.index(env.spec.name)
         self.offset = object_error(seed, self.object_error_mm)
+        self.rng = np.random.default_rng([seed, 0x0B7F])
 
     def predict_action(self, obs: dict) -> np.ndarray:
         from tau.sim.collect import displace_object, privileged_vector
 
         state = np.asarray(obs["state"], np.float32)[None]  # (1, 8)
-        privileged = displace_object(privileged_vector(self.env), self.offset)[None]  # (1, P)
+        offset = self.offset + object_noise(self.rng, self.object_noise_mm)  # (3,) m
+        privileged = displace_object(privileged_vector(self.env), offset)[None]  # (1, P)
         x = features(state, privileged, np.array([self.task]), len(self.tasks))  # (1, D)
         with self.torch.no_grad():
             y = self.net(self.torch.from_numpy((x - self.norm["x_mean"]) / self.norm["x_std"]))[0].numpy()

@@ -98,7 +98,8 @@ class EvalConfig:
         env's raw render (ours: a train/test match diagnostic; the videos and the outcome are the env's).
     object_error_mm: policy=bc only: the MLP reads the object's position displaced by this many mm in the
         table plane, a direction per trial from its seed (ours: the perception-error budget of ladder rung
-        3b, `tau.sim.bc_policy.BCPolicy`; 0 = the true state).
+        3b, `tau.sim.bc_policy.BCPolicy`; 0 = the true state). object_noise_mm: policy=bc only: on top, a
+        fresh Gaussian error in the table plane at every query, RMS this many mm (seeded by the trial).
     """
 
     ckpt: str = ""
@@ -128,6 +129,7 @@ class EvalConfig:
     noise_scale: float = 1.0
     codec_roundtrip: bool = False
     object_error_mm: float = 0.0
+    object_noise_mm: float = 0.0
 
     def __post_init__(self):
         if self.policy not in POLICIES:
@@ -141,12 +143,12 @@ class EvalConfig:
             )
         if self.codec_roundtrip and self.policy not in ("auto", "ckpt"):
             raise ValueError(f"EvalConfig.codec_roundtrip=true: only with policy=ckpt; got policy={self.policy}")
-        if self.object_error_mm and self.policy != "bc":
-            raise ValueError(
-                f"EvalConfig.object_error_mm={self.object_error_mm}: only with policy=bc; got {self.policy}"
-            )
-        if not (math.isfinite(self.object_error_mm) and self.object_error_mm >= 0):
-            raise ValueError(f"EvalConfig.object_error_mm={self.object_error_mm}; expected a finite value >= 0 (mm)")
+        for name in ("object_error_mm", "object_noise_mm"):
+            mm = getattr(self, name)
+            if mm and self.policy != "bc":
+                raise ValueError(f"EvalConfig.{name}={mm}: only with policy=bc; got {self.policy}")
+            if not (math.isfinite(mm) and mm >= 0):
+                raise ValueError(f"EvalConfig.{name}={mm}; expected a finite value >= 0 (mm)")
         if self.policy == "remote" and not self.url:
             raise ValueError("EvalConfig: policy=remote needs url=ws://HOST:PORT (a `python -m tau.serve` server)")
         if self.variant not in VARIANTS:
@@ -402,7 +404,7 @@ def build_policy(cfg: EvalConfig):
     if cfg.policy == "bc":
         from tau.sim.bc_policy import BCPolicy
 
-        return BCPolicy(cfg.ckpt, cfg.object_error_mm)
+        return BCPolicy(cfg.ckpt, cfg.object_error_mm, cfg.object_noise_mm)
     if cfg.policy == "remote":
         from tau.serve.client import RemotePolicy
 

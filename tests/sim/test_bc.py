@@ -205,3 +205,32 @@ def test_policy_reads_the_displaced_object_and_eval_refuses_it_elsewhere(toy_run
         EvalConfig(policy="expert", object_error_mm=5)
     with pytest.raises(ValueError, match="expected a finite value >= 0"):
         EvalConfig(policy="bc", ckpt=str(cfg.weights_dir), object_error_mm=-1)
+
+
+def test_object_noise_has_the_asked_rms_in_the_table_plane_and_repeats_under_a_seed():
+    from tau.sim.bc_policy import object_noise
+
+    draws = np.stack([object_noise(np.random.default_rng(0), 10.0) for _ in range(2)])
+    assert np.array_equal(draws[0], draws[1])  # the same generator state, the same draw
+    rng = np.random.default_rng(1)
+    xy = np.stack([object_noise(rng, 10.0) for _ in range(4000)])  # (4000, 3) m
+    assert np.all(xy[:, 2] == 0)
+    assert abs(np.sqrt(np.mean(np.sum(xy**2, axis=1))) - 0.010) < 0.0005  # RMS 10 mm
+    assert np.array_equal(object_noise(rng, 0.0), np.zeros(3))
+
+
+def test_policy_with_object_noise_reads_a_fresh_error_per_query_fixed_by_the_trial(toy_run):
+    from tau.sim.env import EnvConfig, TacAuraEnv
+    from tau.sim.evaluate import EvalConfig, build_policy
+
+    cfg, _ = toy_run
+    env = TacAuraEnv(EnvConfig(task="usb_insertion", cameras=()))
+    obs = env.reset(100_002)
+    policy = build_policy(EvalConfig(policy="bc", ckpt=str(cfg.weights_dir), object_noise_mm=20))
+    policy.bind(env, 100_002)
+    first = [policy.predict_action(obs) for _ in range(2)]  # (H, 8) each, the same observation
+    assert not np.allclose(first[0], first[1])
+    policy.bind(env, 100_002)
+    np.testing.assert_array_equal(policy.predict_action(obs), first[0])  # rebinding the trial repeats it
+    with pytest.raises(ValueError, match="object_noise_mm=5: only with policy=bc"):
+        EvalConfig(policy="zero", object_noise_mm=5)
