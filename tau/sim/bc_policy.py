@@ -63,7 +63,6 @@ class BCPolicy:
             if not (np.isfinite(mm) and mm >= 0):
                 raise ValueError(f"BCPolicy: {name}={mm}; expected a finite value >= 0 (mm)")
         self.object_error_mm, self.object_noise_mm = float(object_error_mm), float(object_noise_mm)
-        self.offset, self.rng = np.zeros(3), np.random.default_rng(0)
         import torch
         from safetensors.torch import load_file
 

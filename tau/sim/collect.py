@@ -70,6 +70,11 @@ PRIVILEGED_LAYOUT = (
     ("coverage", 1),
 )
 PRIVILEGED_DIM = sum(n for _, n in PRIVILEGED_LAYOUT)
+# PRIVILEGED_LAYOUT's names -> their slices of the vector (read-only by convention)
+PRIVILEGED_SLICES = {
+    name: slice(end - n, end)
+    for (name, n), end in zip(PRIVILEGED_LAYOUT, np.cumsum([n for _, n in PRIVILEGED_LAYOUT]).tolist())
+}
 WORKSPACE_ORIGIN = np.array([0.5, 0.0, 0.0])  # m, robot base frame: the middle of the placement ranges
 
 
@@ -203,18 +208,12 @@ def privileged_vector(env: TacAuraEnv) -> np.ndarray | None:
     return vec
 
 
-def privileged_slices() -> dict[str, slice]:
-    """PRIVILEGED_LAYOUT's names -> their slices of the privileged vector."""
-    ends = np.cumsum([n for _, n in PRIVILEGED_LAYOUT])
-    return {key: slice(int(end - n), int(end)) for (key, n), end in zip(PRIVILEGED_LAYOUT, ends)}
-
-
 def displace_object(vec: np.ndarray, offset_m: np.ndarray) -> np.ndarray:
     """A privileged vector (PRIVILEGED_DIM,) whose object is read `offset_m` (3,) metres off: obj_pos_dm and
     obj_minus_tcp_cm move together, as a perception error of the object's position would move them."""
-    out, s = np.array(vec, dtype=np.float32, copy=True), privileged_slices()
-    out[s["obj_pos_dm"]] += offset_m * 10.0
-    out[s["obj_minus_tcp_cm"]] += offset_m * 100.0
+    out = np.array(vec, dtype=np.float32, copy=True)
+    out[PRIVILEGED_SLICES["obj_pos_dm"]] += offset_m * 10.0
+    out[PRIVILEGED_SLICES["obj_minus_tcp_cm"]] += offset_m * 100.0
     return out
 
 

@@ -221,11 +221,11 @@ def _targets(env, slices: dict[str, slice]) -> tuple[dict[str, np.ndarray], bool
 
 def expert_frames(env, encode, seeds: range, every: int, dart_std: float) -> dict:
     """Frames of expert episodes at `seeds`: features, targets, episode index and whether the object is held."""
-    from tau.sim.collect import privileged_slices
+    from tau.sim.collect import PRIVILEGED_SLICES
     from tau.sim.experts import ExpertConfig
     from tau.sim.registry import make_expert
 
-    slices = privileged_slices()
+    slices = PRIVILEGED_SLICES
     feats, targets, episode, held = [], [], [], []
     for seed in seeds:
         obs = env.reset(seed)

@@ -159,9 +159,9 @@ def test_collection_stops_after_collects_failure_budget(monkeypatch):
 
 
 def test_displace_object_moves_the_object_and_its_offset_to_the_tcp_together():
-    from tau.sim.collect import PRIVILEGED_DIM, displace_object, privileged_slices
+    from tau.sim.collect import PRIVILEGED_DIM, PRIVILEGED_SLICES, displace_object
 
-    vec, s = np.arange(PRIVILEGED_DIM, dtype=np.float32), privileged_slices()
+    vec, s = np.arange(PRIVILEGED_DIM, dtype=np.float32), PRIVILEGED_SLICES
     out = displace_object(vec, np.array([0.01, -0.02, 0.0]))  # 10 mm in x, -20 mm in y
     np.testing.assert_allclose(out[s["obj_pos_dm"]] - vec[s["obj_pos_dm"]], [0.1, -0.2, 0.0], atol=1e-6)
     np.testing.assert_allclose(out[s["obj_minus_tcp_cm"]] - vec[s["obj_minus_tcp_cm"]], [1.0, -2.0, 0.0], atol=1e-6)
