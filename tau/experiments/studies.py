@@ -271,18 +271,12 @@ LADDER = Study(
             "τ-Wrist trained as a regressor, DART demonstrations",
             ("model=tau", "ablation=full", "ssl.view=wrist", "model.action_head=regression", DART),
         ),
-        # rung 6 for vision: 5x the recipe's steps (~3 passes over the DART set against 0.6), π0.5 beside τ-Wrist;
-        # the paper trains 30,000 steps, beyond a 2-core session
+        # rung 6 for vision: 5x the recipe's steps (~3 passes over the DART set against 0.6); the paper trains
+        # 30,000 steps, beyond a 2-core session (τ-Wrist trains at half π0.5's step rate here)
         Row(
             "pi05_dart_15k",
             "4/6: π0.5 (vision), 15,000 steps, DART demonstrations",
             ("ablation=no_tactile", "trainer.max_steps=15000", DART),
-            eval_steps=(5000, 10000),
-        ),
-        Row(
-            "tau_dart_15k",
-            "τ-Wrist, 15,000 steps, DART demonstrations",
-            ("model=tau", "ablation=full", "ssl.view=wrist", "trainer.max_steps=15000", DART),
             eval_steps=(5000, 10000),
         ),
     ),
