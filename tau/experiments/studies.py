@@ -279,6 +279,12 @@ LADDER = Study(
             ("ablation=no_tactile", "trainer.max_steps=15000", DART),
             eval_steps=(5000, 10000),
         ),
+        Row(
+            "pi05_dart_lr3e-3_15k",
+            "4/6: π0.5 (vision) at peak lr 3e-3, 15,000 steps, DART demonstrations",
+            ("ablation=no_tactile", "optim.lr=3e-3", "trainer.max_steps=15000", DART),
+            eval_steps=(5000, 10000),
+        ),
     ),
     uses_base=False,
 )
