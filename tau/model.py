@@ -69,7 +69,7 @@ class TauModel(Pi05):
     config_class = TauConfig
     name = "tau"
     linked_fields = ("backbone", "cameras", "ssl")
-    training_only = ("ssl", "cbar")
+    training_only = (*Pi05.training_only, "ssl", "cbar")
 
     def __init__(self, config: TauConfig, *, training: bool = True) -> None:
         super().__init__(config, training=training)
@@ -116,21 +116,23 @@ class TauModel(Pi05):
 
     # ------------------------------------------------------------------ the two verbs
     def compute_loss(self, batch: dict, noise: torch.Tensor | None = None, time: torch.Tensor | None = None) -> dict:
-        """Named loss terms: il, ssl, total (weighted here and only here, Eq. 10) + diagnostics."""
+        """Named loss terms: il, ssl, total (weighted here and only here, Eq. 10; plus object_aux's term when on,
+        `Pi05.weighted_total`) + diagnostics."""
         z_touch = self.tactile_tokens(batch)
         out = self.imitation_loss(batch, noise, time, self.tactile_prefix(z_touch))
         if self.ssl is None:
-            out["total"] = out["il"]
+            out["total"] = self.weighted_total(out, out["il"])
             return out
         if torch.isnan(self.cbar).any():
             raise RuntimeError("c̄ is not set: call TauModel.set_data_stats with the data statistics before training")
         out.update(self.ssl(z_touch, batch, self.cbar))
-        out["total"] = out["il"] + self.config.ssl.weight * out["ssl"]
+        out["total"] = self.weighted_total(out, out["il"] + self.config.ssl.weight * out["ssl"])
         return out
 
     # ------------------------------------------------------------------ SSL normalization scale
     def set_data_stats(self, stats: Mapping[str, Any]) -> None:
         """c̄ of Eq. 8 for the configured offsets, from `stats["cbar_per_offset"]` (index d-1 = offset d)."""
+        super().set_data_stats(stats)
         if self.ssl is None:
             return
         per = stats.get("cbar_per_offset")

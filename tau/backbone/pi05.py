@@ -251,11 +251,16 @@ class Pi05Model(nn.Module):
         noise: torch.Tensor | None = None,
         time: torch.Tensor | None = None,
         extra_prefix: ExtraPrefix | None = None,
+        prefix: Prefix | None = None,
     ) -> torch.Tensor:
         """Per-step flow-matching MSE (B, H); the caller masks `action_is_pad` and averages.
 
         actions: normalized (B, H, a); noise: (B, H, A) or None; time: (B,) in (0, 1] or None.
+        prefix: `embed_prefix(obs, extra_prefix)` when the caller has computed it (it reads the image
+        tokens too: `Pi05ModelConfig.object_aux`); then `extra_prefix` must be None (it is in there).
         """
+        if prefix is not None and extra_prefix is not None:
+            raise ValueError("compute_loss: pass extra_prefix or a prefix embedded with it, not both")
         actions = self._pad_actions(actions)  # (B, H, A)
         b, h, a = actions.shape
         noise = sample_noise((b, h, a), actions.device, actions.dtype) if noise is None else noise
@@ -263,7 +268,8 @@ class Pi05Model(nn.Module):
         _check_shape("noise", noise, (b, h, a))
         _check_shape("time", time, (b,))
         x_t, target = make_noisy_actions(actions, noise, time)  # (B, H, A) each
-        v_t = self.predict_velocity(self.embed_prefix(obs, extra_prefix), x_t, time)
+        prefix = self.embed_prefix(obs, extra_prefix) if prefix is None else prefix
+        v_t = self.predict_velocity(prefix, x_t, time)
         real_dims = None if self.config.loss_over_padded_dims else self.config.action_dim
         return flow_matching_loss(target, v_t, real_dims)  # (B, H)
 

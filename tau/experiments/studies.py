@@ -271,6 +271,19 @@ LADDER = Study(
             "τ-Wrist trained as a regressor, DART demonstrations",
             ("model=tau", "ablation=full", "ssl.view=wrist", "model.action_head=regression", DART),
         ),
+        # perception supplied: the tower taught where the object is by a training-only target (ours,
+        # Pi05ModelConfig.object_aux: its image tokens regress the recorded object state; the policy never reads
+        # it). The vision rows lose at perception (tau.sim.perception); does vision grasp once the tower sees?
+        Row(
+            "pi05_dart_object_aux",
+            "4: π0.5 (vision) with the object-state auxiliary loss (λ = 1), DART demonstrations",
+            ("ablation=no_tactile", "model.object_aux=1.0", DART),
+        ),
+        Row(
+            "pi05_dart_lr3e-3_object_aux",
+            "4: π0.5 (vision) with the object-state auxiliary loss (λ = 1), peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "model.object_aux=1.0", "optim.lr=3e-3", DART),
+        ),
         # rung 6 for vision: 5x the recipe's steps (~3 passes over the DART set against 0.6); the paper trains
         # 30,000 steps, beyond a 2-core session (τ-Wrist trains at half π0.5's step rate here)
         Row(

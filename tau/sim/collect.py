@@ -30,6 +30,13 @@ from pathlib import Path
 import numpy as np
 
 from tau.sim.gl import use_headless_gl
+from tau.sim.privileged import (  # re-exported: the collection's record layout
+    PRIVILEGED_DIM,
+    PRIVILEGED_KEY,
+    PRIVILEGED_LAYOUT,
+    PRIVILEGED_SLICES,
+    WORKSPACE_ORIGIN,
+)
 
 if __name__ == "__main__":  # `python -m tau.sim.collect`: the GL backend before mujoco's first import
     use_headless_gl()
@@ -51,31 +58,6 @@ from tau.sim.tactile import PADS, TactileConfig
 # cached data sets (`ensure_dataset`, the embedded default) are re-collected. 2: arm links collide.
 # 3: every frame records the privileged object state (`observation.privileged`).
 SIM_VERSION = 3
-
-# The privileged object state recorded per frame as `observation.privileged` (float32, PRIVILEGED_DIM):
-# what the scripted expert reads, for the analysis model of ladder rung 3 (tau/models/privileged/), never
-# a policy input otherwise. Units are fixed here so the vector is O(1) without data statistics:
-# positions in dm relative to WORKSPACE_ORIGIN, the object-minus-TCP offset in cm (the grasp and the
-# in-hand slip live at mm scale), rotations as the first two columns of the rotation matrix (6D), the
-# face-surface contact force in units of 10 N, the erased fraction of the board.
-PRIVILEGED_KEY = "observation.privileged"
-PRIVILEGED_LAYOUT = (
-    ("tcp_pos_dm", 3),
-    ("obj_pos_dm", 3),
-    ("obj_rot6", 6),
-    ("target_pos_dm", 3),
-    ("target_rot6", 6),
-    ("obj_minus_tcp_cm", 3),
-    ("face_force_10n", 1),
-    ("coverage", 1),
-)
-PRIVILEGED_DIM = sum(n for _, n in PRIVILEGED_LAYOUT)
-# PRIVILEGED_LAYOUT's names -> their slices of the vector (read-only by convention)
-PRIVILEGED_SLICES = {
-    name: slice(end - n, end)
-    for (name, n), end in zip(PRIVILEGED_LAYOUT, np.cumsum([n for _, n in PRIVILEGED_LAYOUT]).tolist())
-}
-WORKSPACE_ORIGIN = np.array([0.5, 0.0, 0.0])  # m, robot base frame: the middle of the placement ranges
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,7 @@ class ForceVLAConfig(Pi05ModelConfig):
     """
 
     action_heads = ("flow",)  # it samples its own flow (its own verbs): no action_head=regression
+    object_aux_capable = False  # its own compute_loss: no object_aux term
 
     base: str = "pi05"
     tactile_encoder: str = "pseudo_wrench"

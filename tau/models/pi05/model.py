@@ -11,19 +11,26 @@ Legend: B batch, H horizon, A action dim, A32 the padded action width (backbone.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
 import torch
+from torch import nn
 
 from tau.backbone import SIZES, Pi05Config, Pi05Model
 from tau.backbone.flow import sample_time
 from tau.checkpoints.init import build_backbone
 from tau.models.base import BaseModel
+from tau.sim.privileged import PRIVILEGED_DIM, PRIVILEGED_SLICES
 
 OBSERVATION_KEYS = ("images", "image_masks", "task", "state")
 ACTION_HEADS = ("flow", "regression")
 ACTION_KEYS = ("actions", "action_is_pad")
+# object_aux: the recorded quantities the image tokens regress (tau.sim.privileged; dm, dm, cm: O(1) units),
+# those `tau.sim.perception` reads out: where the object rests, where it goes, and what a grasp must null
+OBJECT_AUX_TARGETS = ("obj_pos_dm", "target_pos_dm", "obj_minus_tcp_cm")
+OBJECT_AUX_KEY = "privileged"  # the τ-sample key of observation.privileged (datamodules PASSTHROUGH_KEYS)
 
 
 @dataclass
@@ -38,14 +45,26 @@ class Pi05ModelConfig:
         at x_t = 0, t = 1, where the flow target is u = -a, so the loss is the chunk's mean-squared
         error; `predict_action` is that one pass (one Euler step of dt = -1 from zero noise), with no
         sampling. It separates the flow objective from the network and the data.
+    object_aux: λ of an auxiliary loss on the image tokens (ours, default 0 = off; an analysis switch of
+        the learnability ladder for TacAura-Sim, never a paper row): a linear head on the flattened
+        tokens of every policy camera (SigLIP + projector: what the action expert attends to, and what
+        `tau.sim.perception` reads out) regresses the recorded object state of the frame
+        (`observation.privileged`: OBJECT_AUX_TARGETS, each standardized with the training set's mean and
+        std), total = L_IL (+ τ's SSL term) + λ · MSE. The
+        state is a training target only: the policy never reads it, and the head is training-only (not
+        built for inference, not in the inference checkpoint). It asks whether a tower taught where the
+        object is lets the action expert grasp.
     """
 
     backbone: Pi05Config = field(default_factory=lambda: SIZES["tiny"])
     cameras: list[str] = field(default_factory=lambda: ["front", "side", "wrist"])
     num_steps: int = 10
     action_head: str = "flow"
+    object_aux: float = 0.0
     # the heads this model's verbs implement: a model that samples its own flow keeps ("flow",)
     action_heads: ClassVar[tuple[str, ...]] = ACTION_HEADS
+    # whether this model's compute_loss adds the object_aux term (a model with a loss of its own does not)
+    object_aux_capable: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         if not self.cameras or len(set(self.cameras)) != len(self.cameras):
@@ -56,6 +75,10 @@ class Pi05ModelConfig:
             raise ValueError(
                 f"action_head={self.action_head!r}: {type(self).__name__} takes one of {self.action_heads}"
             )
+        if not (math.isfinite(self.object_aux) and self.object_aux >= 0):
+            raise ValueError(f"object_aux={self.object_aux}: expected a finite weight >= 0 (0 = off)")
+        if self.object_aux and not self.object_aux_capable:
+            raise ValueError(f"object_aux={self.object_aux}: {type(self).__name__} has no object-state auxiliary loss")
 
 
 class Pi05(BaseModel):
@@ -63,6 +86,7 @@ class Pi05(BaseModel):
     name = "pi05"
     linked_fields = ("backbone", "cameras")
     arch = "pi05"  # the backbone architecture this model runs (tau.backbone.config.ARCHS)
+    training_only = ("object_aux_head",)  # object_aux's head: compute_loss only
 
     def __init__(self, config: Pi05ModelConfig, *, training: bool = True) -> None:
         super().__init__(config, training=training)
@@ -75,6 +99,16 @@ class Pi05(BaseModel):
         # (the checkpoint's conventions) is the one this model keeps and its checkpoints save.
         self.backbone: Pi05Model = build_backbone(config.backbone, training=training)
         config.backbone = self.backbone.config
+        n_tokens = len(config.cameras) * self.backbone.config.num_image_tokens
+        self.object_aux_head = (
+            ObjectAuxHead(n_tokens * self.backbone.vlm_width) if config.object_aux and training else None
+        )
+
+    def set_data_stats(self, stats) -> None:
+        """object_aux: the training set's mean / std of observation.privileged standardize its targets."""
+        super().set_data_stats(stats)
+        if self.object_aux_head is not None:
+            self.object_aux_head.set_stats(stats.get(OBJECT_AUX_KEY))
 
     # ------------------------------------------------------------------ what the policy reads
     @property
@@ -125,19 +159,40 @@ class Pi05(BaseModel):
 
     def imitation_loss(self, batch: dict, noise, time, extra_prefix) -> dict:
         """L_IL (Eq. 7): the flow-matching MSE averaged over the real (unpadded) chunk steps (with
-        action_head=regression the caller's noise and time are replaced: the chunk's MSE)."""
+        action_head=regression the caller's noise and time are replaced: the chunk's MSE); with
+        object_aux also its unweighted term "object_aux" on the same prefix's image tokens."""
         if self.regression:
             noise, time = self._regression_inputs(len(batch["task"]), batch["state"].device)
-        per_step = self.backbone.compute_loss(
-            self.observation(batch), batch["actions"], noise=noise, time=time, extra_prefix=extra_prefix
-        )  # (B, H)
+        obs = self.observation(batch)
+        prefix = self.backbone.embed_prefix(obs, extra_prefix)
+        per_step = self.backbone.compute_loss(obs, batch["actions"], noise=noise, time=time, prefix=prefix)  # (B, H)
         valid = (~batch["action_is_pad"]).float()  # (B, H)
         il_per_sample = (per_step * valid).sum(1) / valid.sum(1).clamp(min=1.0)  # (B,)
-        return {"il": il_per_sample.mean(), "il_per_sample": il_per_sample.detach()}
+        out = {"il": il_per_sample.mean(), "il_per_sample": il_per_sample.detach()}
+        if self.object_aux_head is not None:
+            out["object_aux"] = self.object_aux_loss(prefix.embs, batch)
+        return out
+
+    def object_aux_loss(self, prefix_embs: torch.Tensor, batch: dict) -> torch.Tensor:
+        """object_aux's MSE: the image tokens, the prefix's first C * N (embed_prefix's order), regress
+        OBJECT_AUX_TARGETS of batch["privileged"] (B, PRIVILEGED_DIM)."""
+        x = batch.get(OBJECT_AUX_KEY)
+        if x is None or x.ndim != 2 or x.shape[1] != PRIVILEGED_DIM:
+            raise ValueError(
+                f"object_aux={self.config.object_aux} needs batch[{OBJECT_AUX_KEY!r}] (B, {PRIVILEGED_DIM}), the "
+                f"recorded observation.privileged; got {None if x is None else tuple(x.shape)} (a data set "
+                "collected by TacAura-Sim records it; others have no object state)"
+            )
+        n_tokens = len(self.cameras) * self.backbone.config.num_image_tokens
+        return self.object_aux_head.loss(prefix_embs[:, :n_tokens].flatten(1), x)  # from (B, C * N * W_vlm)
+
+    def weighted_total(self, out: dict, total: torch.Tensor) -> torch.Tensor:
+        """`total` plus object_aux's weighted term when it is on (the one place that weight is applied)."""
+        return total + self.config.object_aux * out["object_aux"] if "object_aux" in out else total
 
     def compute_loss(self, batch: dict, noise: torch.Tensor | None = None, time: torch.Tensor | None = None) -> dict:
         out = self.imitation_loss(batch, noise, time, self.extra_prefix(batch))
-        out["total"] = out["il"]
+        out["total"] = self.weighted_total(out, out["il"])
         return out
 
     @torch.no_grad()
@@ -169,3 +224,46 @@ class Pi05(BaseModel):
             return self._regression_inputs(batch_size, device)
         noise = torch.randn(self.noise_shape(batch_size), generator=generator, device=device)
         return noise, sample_time(batch_size, device, generator=generator)
+
+
+def object_aux_slice(vector: torch.Tensor | list) -> torch.Tensor:
+    """The OBJECT_AUX_TARGETS of privileged vectors (..., PRIVILEGED_DIM) -> (..., 9)."""
+    vector = torch.as_tensor(vector, dtype=torch.float32)
+    return torch.cat([vector[..., PRIVILEGED_SLICES[k]] for k in OBJECT_AUX_TARGETS], dim=-1)
+
+
+class ObjectAuxHead(nn.Module):
+    """object_aux's linear read-out of the image tokens, with the standardization of its targets (buffers,
+    NaN until `set_stats`: refused in use)."""
+
+    def __init__(self, in_features: int) -> None:
+        super().__init__()
+        n_targets = sum(PRIVILEGED_SLICES[k].stop - PRIVILEGED_SLICES[k].start for k in OBJECT_AUX_TARGETS)
+        self.linear = nn.Linear(in_features, n_targets)
+        self.register_buffer("target_mean", torch.full((n_targets,), float("nan")))
+        self.register_buffer("target_std", torch.full((n_targets,), float("nan")))
+
+    def set_stats(self, rec) -> None:
+        """`rec`: {"mean", "std"} of observation.privileged (PRIVILEGED_DIM,), the data set's statistics."""
+        rec = rec or {}
+        mean, std = (torch.as_tensor(rec.get(k, []), dtype=torch.float32) for k in ("mean", "std"))
+        if (
+            mean.shape != (PRIVILEGED_DIM,)
+            or std.shape != (PRIVILEGED_DIM,)
+            or not torch.isfinite(mean).all()
+            or not (torch.isfinite(std).all() and (std >= 0).all())
+        ):
+            raise ValueError(
+                f"object_aux needs the data set's mean and std of observation.privileged, shape ({PRIVILEGED_DIM},), "
+                f"finite, std >= 0 (meta/stats.json 'observation.privileged'); got {rec or 'none'}"
+            )
+        self.target_mean.copy_(object_aux_slice(mean))
+        self.target_std.copy_(object_aux_slice(std).clamp(min=1e-3))  # a constant dim stays 0, not inf
+
+    def loss(self, images: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
+        """MSE of the standardized targets: images (B, F) flattened tokens, privileged (B, PRIVILEGED_DIM)."""
+        if torch.isnan(self.target_mean).any():
+            raise RuntimeError("object_aux: the target statistics are not set (call set_data_stats)")
+        target = (object_aux_slice(privileged).to(self.target_mean.device) - self.target_mean) / self.target_std
+        pred = self.linear(images.to(self.linear.weight.dtype))  # (B, 9)
+        return (pred - target.to(pred.dtype)).pow(2).mean()

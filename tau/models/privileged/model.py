@@ -50,6 +50,8 @@ class PrivilegedConfig(Pi05ModelConfig):
     def __post_init__(self) -> None:
         if self.cameras:
             raise ValueError(f"cameras={self.cameras}: the privileged model reads no image (cameras: [])")
+        if self.object_aux:
+            raise ValueError(f"object_aux={self.object_aux}: the privileged model has no image tokens to supervise")
         if self.input_norm not in INPUT_NORMS:
             raise ValueError(f"input_norm={self.input_norm!r}: expected one of {INPUT_NORMS}")
         if self.num_steps < 1 or self.privileged_dim < 1 or self.num_tokens < 1 or self.hidden < 0:

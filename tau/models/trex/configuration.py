@@ -46,6 +46,7 @@ class TRexConfig(Pi05ModelConfig):
     """
 
     action_heads = ("flow",)  # it samples its own flow (its own verbs): no action_head=regression
+    object_aux_capable = False  # its own compute_loss: no object_aux term
 
     tokenizer: str = "linear"
     vqvae_path: str | None = None
