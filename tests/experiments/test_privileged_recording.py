@@ -64,3 +64,19 @@ def test_a_collected_set_carries_it_and_the_datamodule_passes_it(tmp_path):
     stats = data_stats(dm)["privileged"]
     assert len(stats["mean"]) == len(stats["std"]) == PRIVILEGED_DIM
     np.testing.assert_allclose(stats["mean"], dm.stats[PRIVILEGED_KEY]["mean"])
+    # object_aux: a vision model standardizes its targets with these statistics and trains on the batches
+    import dataclasses
+
+    import torch
+
+    from tau.backbone import SIZES
+    from tau.models.pi05 import Pi05, Pi05ModelConfig
+
+    torch.manual_seed(0)
+    backbone = dataclasses.replace(SIZES["tiny"], image_size=32)
+    model = Pi05(Pi05ModelConfig(backbone=backbone, cameras=list(dm.config.cameras), object_aux=1.0))
+    model.set_data_stats(data_stats(dm))
+    batch = next(iter(dm.train_dataloader()))
+    out = model.compute_loss(batch)
+    aux = out["object_aux"].detach()
+    assert torch.isfinite(aux) and float(aux) > 0 and torch.isfinite(out["total"])
