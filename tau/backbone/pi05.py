@@ -63,6 +63,17 @@ class Prefix(NamedTuple):
     state: torch.Tensor | None = None  # (B, A) padded state for π0's suffix token; None for π0.5
 
 
+def append_to_prefix(prefix: Prefix, tokens: torch.Tensor) -> Prefix:
+    """`prefix` with real, bidirectional tokens (B, K, W_vlm) appended at its end."""
+    pad = torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)  # (B, K)
+    embs = torch.cat([prefix.embs, tokens.to(prefix.embs.dtype)], dim=1)
+    return prefix._replace(
+        embs=embs,
+        pad_masks=torch.cat([prefix.pad_masks, pad], dim=1),
+        ar_masks=torch.cat([prefix.ar_masks, torch.zeros_like(pad)], dim=1),
+    )
+
+
 class Suffix(NamedTuple):
     embs: torch.Tensor  # (B, H, W_exp)
     pad_masks: torch.Tensor  # (B, H) bool
@@ -259,8 +270,6 @@ class Pi05Model(nn.Module):
         prefix: `embed_prefix(obs, extra_prefix)` when the caller has computed it (it reads the image
         tokens too: `Pi05ModelConfig.object_aux`); then `extra_prefix` must be None (it is in there).
         """
-        if prefix is not None and extra_prefix is not None:
-            raise ValueError("compute_loss: pass extra_prefix or a prefix embedded with it, not both")
         actions = self._pad_actions(actions)  # (B, H, A)
         b, h, a = actions.shape
         noise = sample_noise((b, h, a), actions.device, actions.dtype) if noise is None else noise
@@ -268,8 +277,7 @@ class Pi05Model(nn.Module):
         _check_shape("noise", noise, (b, h, a))
         _check_shape("time", time, (b,))
         x_t, target = make_noisy_actions(actions, noise, time)  # (B, H, A) each
-        prefix = self.embed_prefix(obs, extra_prefix) if prefix is None else prefix
-        v_t = self.predict_velocity(prefix, x_t, time)
+        v_t = self.predict_velocity(self._prefix(obs, extra_prefix, prefix), x_t, time)
         real_dims = None if self.config.loss_over_padded_dims else self.config.action_dim
         return flow_matching_loss(target, v_t, real_dims)  # (B, H)
 
@@ -281,9 +289,11 @@ class Pi05Model(nn.Module):
         num_steps: int = 10,
         extra_prefix: ExtraPrefix | None = None,
         use_kv_cache: bool = True,
+        prefix: Prefix | None = None,
     ) -> torch.Tensor:
-        """Euler-integrate the flow from noise at t = 1 to t = 0: (B, H, a) normalized actions."""
-        prefix = self.embed_prefix(obs, extra_prefix)
+        """Euler-integrate the flow from noise at t = 1 to t = 0: (B, H, a) normalized actions.
+        prefix: as in `compute_loss` (then `extra_prefix` must be None)."""
+        prefix = self._prefix(obs, extra_prefix, prefix)
         b, cfg = prefix.embs.shape[0], self.config
         shape = (b, cfg.action_horizon, cfg.max_action_dim)
         x = sample_noise(shape, prefix.embs.device, prefix.embs.dtype) if noise is None else noise
@@ -304,6 +314,14 @@ class Pi05Model(nn.Module):
                 # the padded inputs off what training showed (x_t = t * noise there): keep them on that path.
                 x = torch.cat([x[..., : cfg.action_dim], (t + dt) * noise_pad], dim=-1)
         return x[..., : cfg.action_dim]
+
+    def _prefix(self, obs: dict, extra_prefix: ExtraPrefix | None, prefix: Prefix | None) -> Prefix:
+        """The caller's prefix (embedded with its extra tokens), else `embed_prefix(obs, extra_prefix)`."""
+        if prefix is None:
+            return self.embed_prefix(obs, extra_prefix)
+        if extra_prefix is not None:
+            raise ValueError("pass extra_prefix or a prefix embedded with it, not both")
+        return prefix
 
     def _pad_actions(self, actions: torch.Tensor) -> torch.Tensor:
         cfg = self.config

@@ -289,6 +289,14 @@ LADDER = Study(
             "4/6: π0.5 (vision) with the object-state auxiliary loss (λ = 1), batch 32, peak lr 3e-3, DART demonstrations",
             ("ablation=no_tactile", "model.object_aux=1.0", "data.batch_size=32", "optim.lr=3e-3", DART),
         ),
+        # a perception bottleneck (ours, Pi05ModelConfig.object_tokens): the head's prediction of the object state
+        # from the images also enters the prefix as 4 tokens, as the privileged head reads the true state
+        Row(
+            "pi05_dart_lr3e-3_object_tokens",
+            "4: π0.5 (vision) reading its predicted object state as 4 prefix tokens (object_aux λ = 1), peak lr 3e-3, "
+            "DART demonstrations",
+            ("ablation=no_tactile", "model.object_aux=1.0", "model.object_tokens=4", "optim.lr=3e-3", DART),
+        ),
         # rung 6 for vision: 5x the recipe's steps (~3 passes over the DART set against 0.6); the paper trains
         # 30,000 steps, beyond a 2-core session (τ-Wrist trains at half π0.5's step rate here)
         Row(

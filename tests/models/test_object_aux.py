@@ -88,7 +88,7 @@ def test_the_term_trains_the_vision_tower_and_its_read_out_learns():
         first = float(loss.detach()) if first is None else first
         loss.backward()
         opt.step()
-    assert float(model.compute_loss(batch)["object_aux"]) < 0.2 * first
+    assert float(model.compute_loss(batch)["object_aux"].detach()) < 0.2 * first
 
 
 def test_missing_state_or_statistics_are_refused_by_name():
@@ -130,3 +130,50 @@ def test_tau_adds_the_term_beside_its_ssl_term():
     assert "ssl" in out and "object_aux" in out
     torch.testing.assert_close(out["total"], out["il"] + model.config.ssl.weight * out["ssl"] + 0.5 * out["object_aux"])
     assert "object_aux_head" in model.training_only and "ssl" in model.training_only
+
+
+def _tokens_model(k: int, seed: int = 0, training: bool = True) -> Pi05:
+    torch.manual_seed(seed)
+    cfg = build_config(Pi05ModelConfig, {"object_aux": 1.0, "object_tokens": k}, "model")
+    return open_gates(Pi05(cfg, training=training), seed)
+
+
+def test_object_tokens_need_the_loss_that_trains_their_head():
+    with pytest.raises(ValueError, match="only with object_aux > 0"):
+        Pi05ModelConfig(object_tokens=2)
+    with pytest.raises(ValueError, match="object_tokens=-1"):
+        Pi05ModelConfig(object_aux=1.0, object_tokens=-1)
+
+
+def test_object_tokens_put_the_heads_prediction_in_the_prefix():
+    """K tokens from the head's prediction follow the other prefix tokens; the chunk depends on them."""
+    model = _tokens_model(3)
+    model.set_data_stats(PRIV_STATS)
+    batch = _batch()
+    obs, prefix, pred = model.embed_context(batch, None)
+    plain = model.backbone.embed_prefix(obs)
+    assert prefix.embs.shape[1] == plain.embs.shape[1] + 3 and pred.shape == (3, 9)
+    torch.testing.assert_close(prefix.embs[:, : plain.embs.shape[1]], plain.embs)
+    assert prefix.pad_masks[:, -3:].all() and not prefix.ar_masks.any()
+    noise = torch.randn(3, 10, 32, generator=torch.Generator().manual_seed(3))
+    before = model.predict_action(batch, noise=noise)
+    with torch.no_grad():
+        model.object_aux_head.linear.bias.add_(1.0)  # the tower "sees" the object elsewhere
+    assert not torch.allclose(model.predict_action(batch, noise=noise), before)
+    out = model.compute_loss(batch)
+    torch.testing.assert_close(out["total"], out["il"] + out["object_aux"])
+
+
+def test_with_object_tokens_the_head_is_part_of_the_inference_model():
+    trained = _tokens_model(2)
+    trained.set_data_stats(PRIV_STATS)
+    weights = trained.inference_state_dict()
+    assert any(k.startswith("object_aux_head.") for k in weights) and "object_aux_head.target_std" in weights
+    inference = _tokens_model(2, seed=1, training=False)
+    assert inference.object_aux_head is not None and "privileged" not in inference.batch_keys
+    inference.load_state_dict(weights, strict=True)
+    batch = _batch()
+    del batch["privileged"]  # the policy reads images; the state was a training target only
+    noise = torch.randn(3, 10, 32, generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(inference.predict_action(batch, noise=noise), trained.predict_action(batch, noise=noise))
+    assert "object_aux" not in inference.eval().compute_loss(batch)  # validation without the state: no term

@@ -20,6 +20,7 @@ from torch import nn
 
 from tau.backbone import SIZES, Pi05Config, Pi05Model
 from tau.backbone.flow import sample_time
+from tau.backbone.pi05 import Prefix, append_to_prefix
 from tau.checkpoints.init import build_backbone
 from tau.models.base import BaseModel
 from tau.sim.privileged import PRIVILEGED_DIM, PRIVILEGED_SLICES
@@ -54,6 +55,12 @@ class Pi05ModelConfig:
         state is a training target only: the policy never reads it, and the head is training-only (not
         built for inference, not in the inference checkpoint). It asks whether a tower taught where the
         object is lets the action expert grasp.
+    object_tokens: K (ours, default 0 = off; needs object_aux > 0): the head's prediction, the object
+        state as the images show it (standardized, B x 9), also enters the prefix as K tokens after the
+        language and state tokens (and τ's tactile tokens), through a 2-layer MLP. A perception
+        bottleneck: the action expert reads where the tower says the object is, not only the tokens it
+        must decode it from. The policy still reads images only; the head is then part of the inference
+        model and checkpoint.
     """
 
     backbone: Pi05Config = field(default_factory=lambda: SIZES["tiny"])
@@ -61,6 +68,7 @@ class Pi05ModelConfig:
     num_steps: int = 10
     action_head: str = "flow"
     object_aux: float = 0.0
+    object_tokens: int = 0
     # the heads this model's verbs implement: a model that samples its own flow keeps ("flow",)
     action_heads: ClassVar[tuple[str, ...]] = ACTION_HEADS
     # whether this model's compute_loss adds the object_aux term (a model with a loss of its own does not)
@@ -79,6 +87,11 @@ class Pi05ModelConfig:
             raise ValueError(f"object_aux={self.object_aux}: expected a finite weight >= 0 (0 = off)")
         if self.object_aux and not self.object_aux_capable:
             raise ValueError(f"object_aux={self.object_aux}: {type(self).__name__} has no object-state auxiliary loss")
+        if self.object_tokens < 0 or (self.object_tokens and not self.object_aux):
+            raise ValueError(
+                f"object_tokens={self.object_tokens}: expected >= 0, and > 0 only with object_aux > 0 (the head "
+                f"the tokens come from is trained by that loss; object_aux={self.object_aux})"
+            )
 
 
 class Pi05(BaseModel):
@@ -86,7 +99,7 @@ class Pi05(BaseModel):
     name = "pi05"
     linked_fields = ("backbone", "cameras")
     arch = "pi05"  # the backbone architecture this model runs (tau.backbone.config.ARCHS)
-    training_only = ("object_aux_head",)  # object_aux's head: compute_loss only
+    training_only = ("object_aux_head",)  # object_aux's head: compute_loss only (unless object_tokens)
 
     def __init__(self, config: Pi05ModelConfig, *, training: bool = True) -> None:
         super().__init__(config, training=training)
@@ -100,9 +113,17 @@ class Pi05(BaseModel):
         self.backbone: Pi05Model = build_backbone(config.backbone, training=training)
         config.backbone = self.backbone.config
         n_tokens = len(config.cameras) * self.backbone.config.num_image_tokens
-        self.object_aux_head = (
-            ObjectAuxHead(n_tokens * self.backbone.vlm_width) if config.object_aux and training else None
-        )
+        keep = config.object_aux and (training or config.object_tokens)
+        self.object_aux_head = ObjectAuxHead(n_tokens * self.backbone.vlm_width) if keep else None
+        self.object_token_proj = self._object_token_proj() if config.object_tokens else None
+        if config.object_tokens:  # the head feeds the prefix: inference needs it
+            self.training_only = tuple(p for p in type(self).training_only if p != "object_aux_head")
+
+    def _object_token_proj(self) -> nn.Sequential:
+        """object_tokens: the head's prediction (B, 9) -> K prefix tokens (B, K * W_vlm)."""
+        width, k = self.backbone.vlm_width, self.config.object_tokens
+        n_targets = self.object_aux_head.linear.out_features
+        return nn.Sequential(nn.Linear(n_targets, width), nn.GELU(), nn.Linear(width, k * width))
 
     def set_data_stats(self, stats) -> None:
         """object_aux: the training set's mean / std of observation.privileged standardize its targets."""
@@ -157,25 +178,38 @@ class Pi05(BaseModel):
         """action_head=regression: noise 0 (B, H, A32) and t = 1 (B,), where x_t = 0 and u = -a."""
         return torch.zeros(self.noise_shape(batch_size), device=device), torch.ones(batch_size, device=device)
 
+    def embed_context(self, batch: dict, extra_prefix) -> tuple[dict, Prefix, torch.Tensor | None]:
+        """(the backbone's observation, its prefix, object_aux's prediction (B, 9) or None). With
+        object_tokens the prediction's K tokens are appended to the prefix."""
+        obs = self.observation(batch)
+        prefix = self.backbone.embed_prefix(obs, extra_prefix)
+        if self.object_aux_head is None:
+            return obs, prefix, None
+        n_tokens = len(self.cameras) * self.backbone.config.num_image_tokens  # the prefix's first (embed_prefix)
+        pred = self.object_aux_head(prefix.embs[:, :n_tokens].flatten(1))  # (B, C * N * W_vlm) -> (B, 9)
+        if self.object_token_proj is not None:
+            tokens = self.object_token_proj(pred).unflatten(1, (self.config.object_tokens, -1))  # (B, K, W_vlm)
+            prefix = append_to_prefix(prefix, tokens)
+        return obs, prefix, pred
+
     def imitation_loss(self, batch: dict, noise, time, extra_prefix) -> dict:
         """L_IL (Eq. 7): the flow-matching MSE averaged over the real (unpadded) chunk steps (with
         action_head=regression the caller's noise and time are replaced: the chunk's MSE); with
-        object_aux also its unweighted term "object_aux" on the same prefix's image tokens."""
+        object_aux also its unweighted term "object_aux", the same prefix's image tokens read out."""
         if self.regression:
             noise, time = self._regression_inputs(len(batch["task"]), batch["state"].device)
-        obs = self.observation(batch)
-        prefix = self.backbone.embed_prefix(obs, extra_prefix)
+        obs, prefix, pred = self.embed_context(batch, extra_prefix)
         per_step = self.backbone.compute_loss(obs, batch["actions"], noise=noise, time=time, prefix=prefix)  # (B, H)
         valid = (~batch["action_is_pad"]).float()  # (B, H)
         il_per_sample = (per_step * valid).sum(1) / valid.sum(1).clamp(min=1.0)  # (B,)
         out = {"il": il_per_sample.mean(), "il_per_sample": il_per_sample.detach()}
-        if self.object_aux_head is not None:
-            out["object_aux"] = self.object_aux_loss(prefix.embs, batch)
+        if pred is not None and (self.training or OBJECT_AUX_KEY in batch):  # (validation: when recorded)
+            out["object_aux"] = self.object_aux_loss(pred, batch)
         return out
 
-    def object_aux_loss(self, prefix_embs: torch.Tensor, batch: dict) -> torch.Tensor:
-        """object_aux's MSE: the image tokens, the prefix's first C * N (embed_prefix's order), regress
-        OBJECT_AUX_TARGETS of batch["privileged"] (B, PRIVILEGED_DIM)."""
+    def object_aux_loss(self, pred: torch.Tensor, batch: dict) -> torch.Tensor:
+        """object_aux's MSE: the head's prediction (B, 9) against OBJECT_AUX_TARGETS of batch["privileged"]
+        (B, PRIVILEGED_DIM), standardized."""
         x = batch.get(OBJECT_AUX_KEY)
         if x is None or x.ndim != 2 or x.shape[1] != PRIVILEGED_DIM:
             raise ValueError(
@@ -183,8 +217,7 @@ class Pi05(BaseModel):
                 f"recorded observation.privileged; got {None if x is None else tuple(x.shape)} (a data set "
                 "collected by TacAura-Sim records it; others have no object state)"
             )
-        n_tokens = len(self.cameras) * self.backbone.config.num_image_tokens
-        return self.object_aux_head.loss(prefix_embs[:, :n_tokens].flatten(1), x)  # from (B, C * N * W_vlm)
+        return self.object_aux_head.loss(pred, x)
 
     def weighted_total(self, out: dict, total: torch.Tensor) -> torch.Tensor:
         """`total` plus object_aux's weighted term when it is on (the one place that weight is applied)."""
@@ -204,12 +237,13 @@ class Pi05(BaseModel):
             if noise is not None and bool(noise.abs().max() > 0):
                 raise ValueError("action_head=regression is deterministic: predict_action takes no noise")
             noise, num_steps = self._regression_inputs(len(batch["task"]), batch["state"].device)[0], 1
-        return self.backbone.sample_actions(
-            self.observation(batch),
-            noise=noise,
-            num_steps=num_steps or self.config.num_steps,
-            extra_prefix=self.extra_prefix(batch),
-        )
+        num_steps = num_steps or self.config.num_steps
+        if self.object_token_proj is None:
+            return self.backbone.sample_actions(
+                self.observation(batch), noise=noise, num_steps=num_steps, extra_prefix=self.extra_prefix(batch)
+            )
+        obs, prefix, _ = self.embed_context(batch, self.extra_prefix(batch))
+        return self.backbone.sample_actions(obs, noise=noise, num_steps=num_steps, prefix=prefix)
 
     def noise_shape(self, batch_size: int) -> tuple[int, int, int]:
         """The flow's noise over the padded action width: (B, H, A32)."""
@@ -260,10 +294,17 @@ class ObjectAuxHead(nn.Module):
         self.target_mean.copy_(object_aux_slice(mean))
         self.target_std.copy_(object_aux_slice(std).clamp(min=1e-3))  # a constant dim stays 0, not inf
 
-    def loss(self, images: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
-        """MSE of the standardized targets: images (B, F) flattened tokens, privileged (B, PRIVILEGED_DIM)."""
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """Flattened image tokens (B, F) -> the standardized targets' prediction (B, 9)."""
+        return self.linear(images.to(self.linear.weight.dtype))
+
+    def loss(self, pred: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
+        """MSE of the standardized targets: pred (B, 9) from `forward`, privileged (B, PRIVILEGED_DIM)."""
         if torch.isnan(self.target_mean).any():
             raise RuntimeError("object_aux: the target statistics are not set (call set_data_stats)")
         target = (object_aux_slice(privileged).to(self.target_mean.device) - self.target_mean) / self.target_std
-        pred = self.linear(images.to(self.linear.weight.dtype))  # (B, 9)
         return (pred - target.to(pred.dtype)).pow(2).mean()
+
+    def to_recorded_units(self, pred: torch.Tensor) -> torch.Tensor:
+        """The prediction (B, 9) in OBJECT_AUX_TARGETS' recorded units (dm, dm, cm)."""
+        return pred * self.target_std + self.target_mean
