@@ -20,6 +20,8 @@ scene placed it, which the joint state reveals only through the expert's approac
 
 Read-outs compared: the fit set's mean (no input), the joint state, the trained encoder's tokens per camera
 and all cameras together, and the same encoder at its initialization (`init_seed`: what training added).
+A policy trained with `model.object_tokens` carries its own read-out (the object_aux head, fitted on its whole
+training set); its prediction is scored as it stands (`head`), no fit.
 Writes <out>/<name>/perception.json (config, provenance, per task); prints a line per task.
 """
 
@@ -37,6 +39,7 @@ from tau.sim.registry import parse_tasks
 
 # (name, PRIVILEGED_LAYOUT slice, mm per unit): positions in dm, the object-minus-TCP offset in cm
 QUANTITIES = (("obj", "obj_pos_dm", 100.0), ("obj_tcp", "obj_minus_tcp_cm", 10.0), ("target", "target_pos_dm", 100.0))
+HEAD = "head"  # the policy's own object_aux read-out (model.object_tokens), scored without a fit
 ALPHAS = tuple(10.0**e for e in range(-6, 4))  # ridge penalties, relative to the mean squared feature norm (ours)
 
 
@@ -165,8 +168,23 @@ def score(fit: dict, test: dict, folds: int) -> dict:
             pred = kernel_ridge(k, fit_rows, test_rows, y_fit, [alpha])[0]
             row[fname] = {**_errors(pred, y_test, pre, mm), "alpha": alpha}
         results[qname] = row
+    if "head" in test:
+        for qname, key, mm in QUANTITIES:
+            results[qname]["head"] = _errors(test["head"][:, _head_columns(key)], test["targets"][qname], pre, mm)
     out["rmse_mm"] = results
     return out
+
+
+def _head_columns(key: str) -> slice:
+    """The columns of PRIVILEGED_LAYOUT slice `key` in the object_aux head's prediction (OBJECT_AUX_TARGETS order)."""
+    from tau.models.pi05.model import OBJECT_AUX_TARGETS
+    from tau.sim.privileged import PRIVILEGED_SLICES
+
+    start = sum(
+        PRIVILEGED_SLICES[k].stop - PRIVILEGED_SLICES[k].start
+        for k in OBJECT_AUX_TARGETS[: OBJECT_AUX_TARGETS.index(key)]
+    )
+    return slice(start, start + PRIVILEGED_SLICES[key].stop - PRIVILEGED_SLICES[key].start)
 
 
 def _errors(pred: np.ndarray, true: np.ndarray, pre: np.ndarray, mm: float) -> dict:
@@ -208,6 +226,10 @@ class Encoders:
                 if name == "trained":
                     feats.update({f"trained_{c}": f for c, f in zip(self.policy.cameras, per_cam)})
                 feats[f"{name}_all"] = np.concatenate(per_cam)
+            head = getattr(self.policy.model, "object_aux_head", None)  # model.object_tokens: its own read-out
+            if head is not None:
+                tokens = torch.from_numpy(feats["trained_all"])[None].to(self.policy.device)  # (1, C * N * W)
+                feats[HEAD] = head.to_recorded_units(head(tokens))[0].double().cpu().numpy()  # (9,)
         feats["state"] = np.asarray(obs["state"], np.float64)
         return feats
 
@@ -241,12 +263,15 @@ def expert_frames(env, encode, seeds: range, every: int, dart_std: float) -> dic
             obs, info = env.step(expert.executed(label))
             if info["success"]:
                 break
-    return {
-        "features": {k: np.stack([f[k] for f in feats]) for k in feats[0]},
+    out = {
+        "features": {k: np.stack([f[k] for f in feats]) for k in feats[0] if k != HEAD},
         "targets": {k: np.stack([t[k] for t in targets]) for k in targets[0]},
         "episode": np.array(episode),
         "held": np.array(held),
     }
+    if HEAD in feats[0]:
+        out[HEAD] = np.stack([f[HEAD] for f in feats])  # (N, 9): a prediction, not a feature to fit on
+    return out
 
 
 def run(cfg: PerceptionConfig, command: str | None = None) -> dict:
@@ -278,6 +303,11 @@ def _cell(rec: dict, fset: str, qname: str, part: str = "all") -> str:
     return "—" if value is None else f"{value:.1f}"
 
 
+def _head_cell(rec: dict, qname: str, part: str = "all") -> str:
+    """ " / own head X" when the checkpoint carries its object_aux read-out, else ""."""
+    return f" / own head {_cell(rec, HEAD, qname, part)}" if HEAD in rec["rmse_mm"][qname] else ""
+
+
 def _best_camera(rec: dict, qname: str, part: str) -> str:
     cams = {k: v[part] for k, v in rec["rmse_mm"][qname].items() if k.startswith("trained_") and k != "trained_all"}
     cams = {k: v for k, v in cams.items() if v is not None}
@@ -290,7 +320,7 @@ def _best_camera(rec: dict, qname: str, part: str) -> str:
 def print_task(name: str, task: str, rec: dict) -> None:
     cells = ", ".join(
         f"{q}: mean {_cell(rec, 'mean', q)} / state {_cell(rec, 'state', q)} / init {_cell(rec, 'init_all', q)} / "
-        f"trained {_cell(rec, 'trained_all', q)} mm"
+        f"trained {_cell(rec, 'trained_all', q)}{_head_cell(rec, q)} mm"
         for q, _, _ in QUANTITIES
     )
     print(f"{name} {task}: {rec['frames_fit']} fit / {rec['frames_test']} held-out frames; {cells}", flush=True)
@@ -308,7 +338,8 @@ def table(out: str | Path) -> str:
         head += [f"{label}: mean / state / init / trained", f"{label}: best camera"]
     md = [
         "Held-out linear read-out error (mm, RMS of the 3-D error); mean = no input, state = the joint state, "
-        "init = the encoder before training, trained = its tokens from every camera.",
+        "init = the encoder before training, trained = its tokens from every camera; own head = the policy's own "
+        "object_aux read-out (model.object_tokens), scored without a fit.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -317,7 +348,10 @@ def table(out: str | Path) -> str:
         for task, rec in r["per_task"].items():
             cells = [r["name"], task, f"{rec['frames_fit']} / {rec['frames_test']}"]
             for q, part in cols:
-                cells.append(" / ".join(_cell(rec, f, q, part) for f in ("mean", "state", "init_all", "trained_all")))
+                cells.append(
+                    " / ".join(_cell(rec, f, q, part) for f in ("mean", "state", "init_all", "trained_all"))
+                    + _head_cell(rec, q, part)
+                )
                 cells.append(_best_camera(rec, q, part))
             md.append("| " + " | ".join(cells) + " |")
     return write_table(Path(out) / "perception.md", md, results)
