@@ -69,7 +69,7 @@ class TauModel(Pi05):
     config_class = TauConfig
     name = "tau"
     linked_fields = ("backbone", "cameras", "ssl")
-    training_only = (*Pi05.training_only, "ssl", "cbar")
+    training_only = ("ssl", "cbar")
 
     def __init__(self, config: TauConfig, *, training: bool = True) -> None:
         super().__init__(config, training=training)

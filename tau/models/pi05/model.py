@@ -99,7 +99,6 @@ class Pi05(BaseModel):
     name = "pi05"
     linked_fields = ("backbone", "cameras")
     arch = "pi05"  # the backbone architecture this model runs (tau.backbone.config.ARCHS)
-    training_only = ("object_aux_head",)  # object_aux's head: compute_loss only (unless object_tokens)
 
     def __init__(self, config: Pi05ModelConfig, *, training: bool = True) -> None:
         super().__init__(config, training=training)
@@ -116,8 +115,8 @@ class Pi05(BaseModel):
         keep = config.object_aux and (training or config.object_tokens)
         self.object_aux_head = ObjectAuxHead(n_tokens * self.backbone.vlm_width) if keep else None
         self.object_token_proj = self._object_token_proj() if config.object_tokens else None
-        if config.object_tokens:  # the head feeds the prefix: inference needs it
-            self.training_only = tuple(p for p in type(self).training_only if p != "object_aux_head")
+        if self.object_aux_head is not None and not config.object_tokens:  # compute_loss only: not for inference
+            self.training_only = (*type(self).training_only, "object_aux_head")
 
     def _object_token_proj(self) -> nn.Sequential:
         """object_tokens: the head's prediction (B, 9) -> K prefix tokens (B, K * W_vlm)."""
