@@ -303,6 +303,20 @@ LADDER = Study(
             "3e-3, DART demonstrations",
             ("ablation=no_tactile", "model.object_aux=10.0", "model.object_tokens=4", "optim.lr=3e-3", DART),
         ),
+        # the bottleneck with the orientations the privileged head also reads (the objects' yaw varies by ±15°)
+        Row(
+            "pi05_dart_lr3e-3_object_tokens_rot",
+            "4: π0.5 (vision) reading its predicted object state and orientations as 4 prefix tokens (object_aux "
+            "λ = 10), peak lr 3e-3, DART demonstrations",
+            (
+                "ablation=no_tactile",
+                "model.object_aux=10.0",
+                "model.object_aux_targets=[obj_pos_dm,target_pos_dm,obj_minus_tcp_cm,obj_rot6,target_rot6]",
+                "model.object_tokens=4",
+                "optim.lr=3e-3",
+                DART,
+            ),
+        ),
         # rung 6 for vision: 5x the recipe's steps (~3 passes over the DART set against 0.6); the paper trains
         # 30,000 steps, beyond a 2-core session (τ-Wrist trains at half π0.5's step rate here)
         Row(

@@ -168,23 +168,11 @@ def score(fit: dict, test: dict, folds: int) -> dict:
             pred = kernel_ridge(k, fit_rows, test_rows, y_fit, [alpha])[0]
             row[fname] = {**_errors(pred, y_test, pre, mm), "alpha": alpha}
         results[qname] = row
-    if "head" in test:
-        for qname, key, mm in QUANTITIES:
-            results[qname]["head"] = _errors(test["head"][:, _head_columns(key)], test["targets"][qname], pre, mm)
+    for qname, _, mm in QUANTITIES:
+        if qname in test.get(HEAD, {}):
+            results[qname][HEAD] = _errors(test[HEAD][qname], test["targets"][qname], pre, mm)
     out["rmse_mm"] = results
     return out
-
-
-def _head_columns(key: str) -> slice:
-    """The columns of PRIVILEGED_LAYOUT slice `key` in the object_aux head's prediction (OBJECT_AUX_TARGETS order)."""
-    from tau.models.pi05.model import OBJECT_AUX_TARGETS
-    from tau.sim.privileged import PRIVILEGED_SLICES
-
-    start = sum(
-        PRIVILEGED_SLICES[k].stop - PRIVILEGED_SLICES[k].start
-        for k in OBJECT_AUX_TARGETS[: OBJECT_AUX_TARGETS.index(key)]
-    )
-    return slice(start, start + PRIVILEGED_SLICES[key].stop - PRIVILEGED_SLICES[key].start)
 
 
 def _errors(pred: np.ndarray, true: np.ndarray, pre: np.ndarray, mm: float) -> dict:
@@ -228,8 +216,12 @@ class Encoders:
                 feats[f"{name}_all"] = np.concatenate(per_cam)
             head = getattr(self.policy.model, "object_aux_head", None)  # model.object_tokens: its own read-out
             if head is not None:
+                from tau.models.pi05.model import target_columns
+
                 tokens = torch.from_numpy(feats["trained_all"])[None].to(self.policy.device)  # (1, C * N * W)
-                feats[HEAD] = head.to_recorded_units(head(tokens))[0].double().cpu().numpy()  # (9,)
+                pred = head.to_recorded_units(head(tokens))[0].double().cpu().numpy()  # (T,)
+                columns = {q: target_columns(head.keys, key) for q, key, _ in QUANTITIES}
+                feats[HEAD] = {q: pred[c] for q, c in columns.items() if c is not None}  # {quantity: (3,)}
         feats["state"] = np.asarray(obs["state"], np.float64)
         return feats
 
@@ -269,8 +261,8 @@ def expert_frames(env, encode, seeds: range, every: int, dart_std: float) -> dic
         "episode": np.array(episode),
         "held": np.array(held),
     }
-    if HEAD in feats[0]:
-        out[HEAD] = np.stack([f[HEAD] for f in feats])  # (N, 9): a prediction, not a feature to fit on
+    if HEAD in feats[0]:  # a prediction per quantity (N, 3), not a feature to fit on
+        out[HEAD] = {q: np.stack([f[HEAD][q] for f in feats]) for q in feats[0][HEAD]}
     return out
 
 

@@ -177,3 +177,21 @@ def test_with_object_tokens_the_head_is_part_of_the_inference_model():
     noise = torch.randn(3, 10, 32, generator=torch.Generator().manual_seed(3))
     torch.testing.assert_close(inference.predict_action(batch, noise=noise), trained.predict_action(batch, noise=noise))
     assert "object_aux" not in inference.eval().compute_loss(batch)  # validation without the state: no term
+
+
+def test_the_targets_are_a_switch_and_unknown_names_are_refused():
+    """object_aux_targets: the head regresses the named PRIVILEGED_LAYOUT entries, in that order."""
+    with pytest.raises(ValueError, match="object_aux_targets"):
+        Pi05ModelConfig(object_aux=1.0, object_aux_targets=["obj_pos_dm", "obj_yaw"])
+    with pytest.raises(ValueError, match="object_aux_targets"):
+        Pi05ModelConfig(object_aux=1.0, object_aux_targets=[])
+    keys = ["obj_pos_dm", "obj_rot6", "target_rot6"]
+    torch.manual_seed(0)
+    model = Pi05(build_config(Pi05ModelConfig, {"object_aux": 1.0, "object_aux_targets": keys}, "model"))
+    model.set_data_stats(PRIV_STATS)
+    assert model.object_aux_head.keys == tuple(keys) and model.object_aux_head.linear.out_features == 15
+    batch = _batch()
+    _, _, pred = model.embed_context(batch, None)
+    target = torch.cat([batch["privileged"][:, PRIVILEGED_SLICES[k]] for k in keys], dim=1)  # (B, 15)
+    target = (target - object_aux_slice(MEAN, keys)) / object_aux_slice(STD, keys)
+    torch.testing.assert_close(model.compute_loss(batch)["object_aux"], (pred - target).pow(2).mean())

@@ -118,16 +118,22 @@ def test_the_command_reads_out_a_tiny_checkpoint_and_tables_it(tmp_path):
 
 
 def test_a_policys_own_read_out_is_scored_as_it_stands():
-    """model.object_tokens: the head's prediction (OBJECT_AUX_TARGETS order: obj, target, obj - TCP) is scored
-    without a fit, in each quantity's units (positions in dm, the offset in cm)."""
-    from tau.sim.perception import _head_columns
+    """model.object_tokens: the head's prediction per quantity is scored without a fit, in each quantity's
+    units (positions in dm, the offset in cm); a quantity the head does not predict gets no score."""
+    from tau.models.pi05.model import OBJECT_AUX_TARGETS, target_columns
 
     fit, test = _frames(8, 10, seed=5), _frames(4, 10, seed=6)
     t = test["targets"]
     offset = np.array([0.02, 0.0, 0.0])  # 2 mm in dm, 0.2 mm in cm
-    test["head"] = np.concatenate([t["obj"] + offset, t["target"], t["obj_tcp"] + offset], axis=1)  # (N, 9)
-    assert (_head_columns("obj_pos_dm"), _head_columns("target_pos_dm")) == (slice(0, 3), slice(3, 6))
+    test["head"] = {"obj": t["obj"] + offset, "obj_tcp": t["obj_tcp"] + offset}  # no target prediction
+    assert [target_columns(OBJECT_AUX_TARGETS, k) for k in (*OBJECT_AUX_TARGETS, "obj_rot6")] == [
+        slice(0, 3),
+        slice(3, 6),
+        slice(6, 9),
+        None,
+    ]
+    assert target_columns(("obj_rot6", "obj_pos_dm"), "obj_pos_dm") == slice(6, 9)
     rec = score(fit, test, folds=4)
-    head = {q: rec["rmse_mm"][q]["head"]["all"] for q, _, _ in QUANTITIES}
-    np.testing.assert_allclose([head["obj"], head["target"], head["obj_tcp"]], [2.0, 0.0, 0.2], atol=1e-9)
+    np.testing.assert_allclose([rec["rmse_mm"][q]["head"]["all"] for q in ("obj", "obj_tcp")], [2.0, 0.2], atol=1e-9)
+    assert "head" not in rec["rmse_mm"]["target"]
     assert "head" not in score(fit, _frames(4, 10, seed=6), folds=4)["rmse_mm"]["obj"]

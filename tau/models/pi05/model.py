@@ -30,7 +30,7 @@ ACTION_HEADS = ("flow", "regression")
 ACTION_KEYS = ("actions", "action_is_pad")
 # object_aux: the recorded quantities the image tokens regress (tau.sim.privileged; dm, dm, cm: O(1) units),
 # those `tau.sim.perception` reads out: where the object rests, where it goes, and what a grasp must null
-OBJECT_AUX_TARGETS = ("obj_pos_dm", "target_pos_dm", "obj_minus_tcp_cm")
+OBJECT_AUX_TARGETS = ("obj_pos_dm", "target_pos_dm", "obj_minus_tcp_cm")  # the default of object_aux_targets
 OBJECT_AUX_KEY = "privileged"  # the τ-sample key of observation.privileged (datamodules PASSTHROUGH_KEYS)
 
 
@@ -55,6 +55,8 @@ class Pi05ModelConfig:
         state is a training target only: the policy never reads it, and the head is training-only (not
         built for inference, not in the inference checkpoint). It asks whether a tower taught where the
         object is lets the action expert grasp.
+    object_aux_targets: the PRIVILEGED_LAYOUT entries the head regresses (default OBJECT_AUX_TARGETS; e.g. add
+        "obj_rot6", "target_rot6": the orientations the privileged head also reads).
     object_tokens: K (ours, default 0 = off; needs object_aux > 0): the head's prediction, the object
         state as the images show it (standardized, B x 9), also enters the prefix as K tokens after the
         language and state tokens (and τ's tactile tokens), through a 2-layer MLP. A perception
@@ -68,6 +70,7 @@ class Pi05ModelConfig:
     num_steps: int = 10
     action_head: str = "flow"
     object_aux: float = 0.0
+    object_aux_targets: list[str] = field(default_factory=lambda: list(OBJECT_AUX_TARGETS))
     object_tokens: int = 0
     # the heads this model's verbs implement: a model that samples its own flow keeps ("flow",)
     action_heads: ClassVar[tuple[str, ...]] = ACTION_HEADS
@@ -87,6 +90,11 @@ class Pi05ModelConfig:
             raise ValueError(f"object_aux={self.object_aux}: expected a finite weight >= 0 (0 = off)")
         if self.object_aux and not self.object_aux_capable:
             raise ValueError(f"object_aux={self.object_aux}: {type(self).__name__} has no object-state auxiliary loss")
+        unknown = [k for k in self.object_aux_targets if k not in PRIVILEGED_SLICES]
+        if not self.object_aux_targets or unknown or len(set(self.object_aux_targets)) != len(self.object_aux_targets):
+            raise ValueError(
+                f"object_aux_targets={self.object_aux_targets}: expected distinct names of {list(PRIVILEGED_SLICES)}"
+            )
         if self.object_tokens < 0 or (self.object_tokens and not self.object_aux):
             raise ValueError(
                 f"object_tokens={self.object_tokens}: expected >= 0, and > 0 only with object_aux > 0 (the head "
@@ -113,7 +121,8 @@ class Pi05(BaseModel):
         config.backbone = self.backbone.config
         n_tokens = len(config.cameras) * self.backbone.config.num_image_tokens
         keep = config.object_aux and (training or config.object_tokens)
-        self.object_aux_head = ObjectAuxHead(n_tokens * self.backbone.vlm_width) if keep else None
+        targets = tuple(config.object_aux_targets)
+        self.object_aux_head = ObjectAuxHead(n_tokens * self.backbone.vlm_width, targets) if keep else None
         self.object_token_proj = self._object_token_proj() if config.object_tokens else None
         if self.object_aux_head is not None and not config.object_tokens:  # compute_loss only: not for inference
             self.training_only = (*type(self).training_only, "object_aux_head")
@@ -207,7 +216,7 @@ class Pi05(BaseModel):
         return out
 
     def object_aux_loss(self, pred: torch.Tensor, batch: dict) -> torch.Tensor:
-        """object_aux's MSE: the head's prediction (B, 9) against OBJECT_AUX_TARGETS of batch["privileged"]
+        """object_aux's MSE: the head's prediction (B, T) against its targets of batch["privileged"]
         (B, PRIVILEGED_DIM), standardized."""
         x = batch.get(OBJECT_AUX_KEY)
         if x is None or x.ndim != 2 or x.shape[1] != PRIVILEGED_DIM:
@@ -259,19 +268,29 @@ class Pi05(BaseModel):
         return noise, sample_time(batch_size, device, generator=generator)
 
 
-def object_aux_slice(vector: torch.Tensor | list) -> torch.Tensor:
-    """The OBJECT_AUX_TARGETS of privileged vectors (..., PRIVILEGED_DIM) -> (..., 9)."""
+def object_aux_slice(vector: torch.Tensor | list, keys=OBJECT_AUX_TARGETS) -> torch.Tensor:
+    """The entries `keys` of privileged vectors (..., PRIVILEGED_DIM) -> (..., T), in that order."""
     vector = torch.as_tensor(vector, dtype=torch.float32)
-    return torch.cat([vector[..., PRIVILEGED_SLICES[k]] for k in OBJECT_AUX_TARGETS], dim=-1)
+    return torch.cat([vector[..., PRIVILEGED_SLICES[k]] for k in keys], dim=-1)
+
+
+def target_columns(keys, key: str) -> slice | None:
+    """The columns of PRIVILEGED_LAYOUT entry `key` in a prediction of the entries `keys` (None: not among them)."""
+    if key not in keys:
+        return None
+    width = [PRIVILEGED_SLICES[k].stop - PRIVILEGED_SLICES[k].start for k in keys]
+    start = sum(width[: list(keys).index(key)])
+    return slice(start, start + width[list(keys).index(key)])
 
 
 class ObjectAuxHead(nn.Module):
     """object_aux's linear read-out of the image tokens, with the standardization of its targets (buffers,
     NaN until `set_stats`: refused in use)."""
 
-    def __init__(self, in_features: int) -> None:
+    def __init__(self, in_features: int, keys: tuple[str, ...] = OBJECT_AUX_TARGETS) -> None:
         super().__init__()
-        n_targets = sum(PRIVILEGED_SLICES[k].stop - PRIVILEGED_SLICES[k].start for k in OBJECT_AUX_TARGETS)
+        self.keys = tuple(keys)  # the PRIVILEGED_LAYOUT entries it predicts, in order
+        n_targets = sum(PRIVILEGED_SLICES[k].stop - PRIVILEGED_SLICES[k].start for k in self.keys)
         self.linear = nn.Linear(in_features, n_targets)
         self.register_buffer("target_mean", torch.full((n_targets,), float("nan")))
         self.register_buffer("target_std", torch.full((n_targets,), float("nan")))
@@ -290,8 +309,8 @@ class ObjectAuxHead(nn.Module):
                 f"object_aux needs the data set's mean and std of observation.privileged, shape ({PRIVILEGED_DIM},), "
                 f"finite, std >= 0 (meta/stats.json 'observation.privileged'); got {rec or 'none'}"
             )
-        self.target_mean.copy_(object_aux_slice(mean))
-        self.target_std.copy_(object_aux_slice(std).clamp(min=1e-3))  # a constant dim stays 0, not inf
+        self.target_mean.copy_(object_aux_slice(mean, self.keys))
+        self.target_std.copy_(object_aux_slice(std, self.keys).clamp(min=1e-3))  # a constant dim stays 0, not inf
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """Flattened image tokens (B, F) -> the standardized targets' prediction (B, 9)."""
@@ -301,9 +320,11 @@ class ObjectAuxHead(nn.Module):
         """MSE of the standardized targets: pred (B, 9) from `forward`, privileged (B, PRIVILEGED_DIM)."""
         if torch.isnan(self.target_mean).any():
             raise RuntimeError("object_aux: the target statistics are not set (call set_data_stats)")
-        target = (object_aux_slice(privileged).to(self.target_mean.device) - self.target_mean) / self.target_std
+        target = (
+            object_aux_slice(privileged, self.keys).to(self.target_mean.device) - self.target_mean
+        ) / self.target_std
         return (pred - target.to(pred.dtype)).pow(2).mean()
 
     def to_recorded_units(self, pred: torch.Tensor) -> torch.Tensor:
-        """The prediction (B, 9) in OBJECT_AUX_TARGETS' recorded units (dm, dm, cm)."""
+        """The prediction (B, T) in its targets' recorded units (PRIVILEGED_LAYOUT's: dm, cm, ...)."""
         return pred * self.target_std + self.target_mean
