@@ -172,4 +172,6 @@ def test_every_ladder_row_composes_and_builds_its_model(tmp_path):
         for override in row.overrides:
             key, value = override.split("=", 1)
             if key.startswith("model.") and "." not in key[len("model.") :]:
-                assert str(getattr(model.config, key[len("model.") :])) == value, (row.name, override)
+                actual = getattr(model.config, key[len("model.") :])
+                shown = f"[{','.join(map(str, actual))}]" if isinstance(actual, list) else str(actual)  # Hydra's list
+                assert shown == value, (row.name, override)
