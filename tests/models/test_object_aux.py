@@ -195,3 +195,16 @@ def test_the_targets_are_a_switch_and_unknown_names_are_refused():
     target = torch.cat([batch["privileged"][:, PRIVILEGED_SLICES[k]] for k in keys], dim=1)  # (B, 15)
     target = (target - object_aux_slice(MEAN, keys)) / object_aux_slice(STD, keys)
     torch.testing.assert_close(model.compute_loss(batch)["object_aux"], (pred - target).pow(2).mean())
+
+
+def test_barely_varying_targets_are_standardized_with_the_floor():
+    """An entry with a tiny std (an orientation's tilt) is scaled by OBJECT_AUX_STD_FLOOR, not blown up."""
+    from tau.models.pi05.model import OBJECT_AUX_STD_FLOOR
+
+    torch.manual_seed(0)
+    model = Pi05(build_config(Pi05ModelConfig, {"object_aux": 1.0, "object_aux_targets": ["obj_rot6"]}, "model"))
+    std = torch.full((PRIVILEGED_DIM,), 0.3)
+    std[PRIVILEGED_SLICES["obj_rot6"].start + 5] = 0.004
+    model.set_data_stats({"privileged": {"mean": [0.0] * PRIVILEGED_DIM, "std": std.tolist()}})
+    expected = torch.tensor([0.3] * 5 + [OBJECT_AUX_STD_FLOOR])
+    torch.testing.assert_close(model.object_aux_head.target_std, expected)

@@ -31,6 +31,10 @@ ACTION_KEYS = ("actions", "action_is_pad")
 # object_aux: the recorded quantities the image tokens regress (tau.sim.privileged; dm, dm, cm: O(1) units),
 # those `tau.sim.perception` reads out: where the object rests, where it goes, and what a grasp must null
 OBJECT_AUX_TARGETS = ("obj_pos_dm", "target_pos_dm", "obj_minus_tcp_cm")  # the default of object_aux_targets
+# the least std a target is standardized with (recorded units; ours): an entry that barely varies, such as an
+# orientation's tilt (obj_rot6 std 0.004 on the DART set, heavy-tailed when an object is knocked over), would
+# otherwise dominate the MSE; the default targets' stds are 0.078 and above, so they are unaffected
+OBJECT_AUX_STD_FLOOR = 0.05
 OBJECT_AUX_KEY = "privileged"  # the τ-sample key of observation.privileged (datamodules PASSTHROUGH_KEYS)
 
 
@@ -310,7 +314,7 @@ class ObjectAuxHead(nn.Module):
                 f"finite, std >= 0 (meta/stats.json 'observation.privileged'); got {rec or 'none'}"
             )
         self.target_mean.copy_(object_aux_slice(mean, self.keys))
-        self.target_std.copy_(object_aux_slice(std, self.keys).clamp(min=1e-3))  # a constant dim stays 0, not inf
+        self.target_std.copy_(object_aux_slice(std, self.keys).clamp(min=OBJECT_AUX_STD_FLOOR))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """Flattened image tokens (B, F) -> the standardized targets' prediction (B, 9)."""
