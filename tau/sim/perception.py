@@ -187,6 +187,7 @@ class Encoders:
         import torch
 
         from tau.models.base import build_model
+        from tau.models.pi05.model import target_columns
 
         self.policy = wrapper.policy  # tau.policy.TauPolicy
         model = self.policy.model
@@ -199,6 +200,9 @@ class Encoders:
             spec["backbone"]["init"] = None  # the architecture's own initialization, not a pretrained base
         torch.manual_seed(init_seed)
         self.init = build_model(spec, training=False).to(self.policy.device).eval()
+        head = getattr(model, "object_aux_head", None)  # the quantities its own read-out predicts, and where
+        columns = {q: target_columns(head.keys, key) for q, key, _ in QUANTITIES} if head is not None else {}
+        self.head_columns = {q: c for q, c in columns.items() if c is not None}
 
     def __call__(self, obs: dict) -> dict[str, np.ndarray]:
         import torch
@@ -216,12 +220,9 @@ class Encoders:
                 feats[f"{name}_all"] = np.concatenate(per_cam)
             head = getattr(self.policy.model, "object_aux_head", None)  # model.object_tokens: its own read-out
             if head is not None:
-                from tau.models.pi05.model import target_columns
-
                 tokens = torch.from_numpy(feats["trained_all"])[None].to(self.policy.device)  # (1, C * N * W)
                 pred = head.to_recorded_units(head(tokens))[0].double().cpu().numpy()  # (T,)
-                columns = {q: target_columns(head.keys, key) for q, key, _ in QUANTITIES}
-                feats[HEAD] = {q: pred[c] for q, c in columns.items() if c is not None}  # {quantity: (3,)}
+                feats[HEAD] = {q: pred[c] for q, c in self.head_columns.items()}  # {quantity: (3,)}
         feats["state"] = np.asarray(obs["state"], np.float64)
         return feats
 

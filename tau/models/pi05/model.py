@@ -62,7 +62,7 @@ class Pi05ModelConfig:
     object_aux_targets: the PRIVILEGED_LAYOUT entries the head regresses (default OBJECT_AUX_TARGETS; e.g. add
         "obj_rot6", "target_rot6": the orientations the privileged head also reads).
     object_tokens: K (ours, default 0 = off; needs object_aux > 0): the head's prediction, the object
-        state as the images show it (standardized, B x 9), also enters the prefix as K tokens after the
+        state as the images show it (standardized, B x T), also enters the prefix as K tokens after the
         language and state tokens (and τ's tactile tokens), through a 2-layer MLP. A perception
         bottleneck: the action expert reads where the tower says the object is, not only the tokens it
         must decode it from. The policy still reads images only; the head is then part of the inference
@@ -132,7 +132,7 @@ class Pi05(BaseModel):
             self.training_only = (*type(self).training_only, "object_aux_head")
 
     def _object_token_proj(self) -> nn.Sequential:
-        """object_tokens: the head's prediction (B, 9) -> K prefix tokens (B, K * W_vlm)."""
+        """object_tokens: the head's prediction (B, T) -> K prefix tokens (B, K * W_vlm)."""
         width, k = self.backbone.vlm_width, self.config.object_tokens
         n_targets = self.object_aux_head.linear.out_features
         return nn.Sequential(nn.Linear(n_targets, width), nn.GELU(), nn.Linear(width, k * width))
@@ -191,14 +191,14 @@ class Pi05(BaseModel):
         return torch.zeros(self.noise_shape(batch_size), device=device), torch.ones(batch_size, device=device)
 
     def embed_context(self, batch: dict, extra_prefix) -> tuple[dict, Prefix, torch.Tensor | None]:
-        """(the backbone's observation, its prefix, object_aux's prediction (B, 9) or None). With
+        """(the backbone's observation, its prefix, object_aux's prediction (B, T) or None). With
         object_tokens the prediction's K tokens are appended to the prefix."""
         obs = self.observation(batch)
         prefix = self.backbone.embed_prefix(obs, extra_prefix)
         if self.object_aux_head is None:
             return obs, prefix, None
         n_tokens = len(self.cameras) * self.backbone.config.num_image_tokens  # the prefix's first (embed_prefix)
-        pred = self.object_aux_head(prefix.embs[:, :n_tokens].flatten(1))  # (B, C * N * W_vlm) -> (B, 9)
+        pred = self.object_aux_head(prefix.embs[:, :n_tokens].flatten(1))  # (B, C * N * W_vlm) -> (B, T)
         if self.object_token_proj is not None:
             tokens = self.object_token_proj(pred).unflatten(1, (self.config.object_tokens, -1))  # (B, K, W_vlm)
             prefix = append_to_prefix(prefix, tokens)
@@ -249,13 +249,10 @@ class Pi05(BaseModel):
             if noise is not None and bool(noise.abs().max() > 0):
                 raise ValueError("action_head=regression is deterministic: predict_action takes no noise")
             noise, num_steps = self._regression_inputs(len(batch["task"]), batch["state"].device)[0], 1
-        num_steps = num_steps or self.config.num_steps
-        if self.object_token_proj is None:
-            return self.backbone.sample_actions(
-                self.observation(batch), noise=noise, num_steps=num_steps, extra_prefix=self.extra_prefix(batch)
-            )
         obs, prefix, _ = self.embed_context(batch, self.extra_prefix(batch))
-        return self.backbone.sample_actions(obs, noise=noise, num_steps=num_steps, prefix=prefix)
+        return self.backbone.sample_actions(
+            obs, noise=noise, num_steps=num_steps or self.config.num_steps, prefix=prefix
+        )
 
     def noise_shape(self, batch_size: int) -> tuple[int, int, int]:
         """The flow's noise over the padded action width: (B, H, A32)."""
@@ -317,11 +314,11 @@ class ObjectAuxHead(nn.Module):
         self.target_std.copy_(object_aux_slice(std, self.keys).clamp(min=OBJECT_AUX_STD_FLOOR))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        """Flattened image tokens (B, F) -> the standardized targets' prediction (B, 9)."""
+        """Flattened image tokens (B, F) -> the standardized targets' prediction (B, T)."""
         return self.linear(images.to(self.linear.weight.dtype))
 
     def loss(self, pred: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
-        """MSE of the standardized targets: pred (B, 9) from `forward`, privileged (B, PRIVILEGED_DIM)."""
+        """MSE of the standardized targets: pred (B, T) from `forward`, privileged (B, PRIVILEGED_DIM)."""
         if torch.isnan(self.target_mean).any():
             raise RuntimeError("object_aux: the target statistics are not set (call set_data_stats)")
         target = (
