@@ -32,3 +32,21 @@ PRIVILEGED_SLICES = {
     for (name, n), end in zip(PRIVILEGED_LAYOUT, np.cumsum([n for _, n in PRIVILEGED_LAYOUT]).tolist())
 }
 WORKSPACE_ORIGIN = np.array([0.5, 0.0, 0.0])  # m, robot base frame: the middle of the placement ranges
+
+
+def privileged_stats(rec, what: str, dim: int = PRIVILEGED_DIM) -> tuple[np.ndarray, np.ndarray]:
+    """The data set's mean and std of observation.privileged, checked: `rec` {"mean", "std"} (meta/stats.json's
+    'observation.privileged' entry) -> (mean, std), float32 (dim,) each, finite, std >= 0.
+
+    `what` names the switch that needs them, for the error."""
+    rec = rec or {}
+    mean, std = (np.asarray(rec.get(k, []), dtype=np.float32) for k in ("mean", "std"))
+    shape = (dim,)
+    if mean.shape != shape or std.shape != shape or not np.isfinite(mean).all() or not np.isfinite(std).all():
+        raise ValueError(
+            f"{what} needs the data set's mean and std of {PRIVILEGED_KEY}, shape {shape}, finite, std >= 0 "
+            f"(meta/stats.json '{PRIVILEGED_KEY}'); got {rec or 'none'}"
+        )
+    if (std < 0).any():
+        raise ValueError(f"{what}: the std of {PRIVILEGED_KEY} must be >= 0; got {std.tolist()}")
+    return mean, std

@@ -73,8 +73,10 @@ def test_zscore_input_norm_uses_the_data_statistics_and_travels_in_the_weights(t
     batch = _batch()
     with pytest.raises(RuntimeError, match="not set"):
         model.compute_loss(batch)
-    with pytest.raises(ValueError, match="stats\\['privileged'\\]"):
+    with pytest.raises(ValueError, match=r"input_norm=zscore needs .* shape \(26,\)"):
         model.set_data_stats({"privileged": {"mean": [0.0] * 5, "std": [1.0] * 5}})
+    with pytest.raises(ValueError, match="must be >= 0"):
+        model.set_data_stats({"privileged": {"mean": [0.0] * 26, "std": [1.0] * 25 + [-1.0]}})
     mean, std = torch.linspace(-1, 1, 26), torch.linspace(0.1, 2.0, 26)
     model.set_data_stats({"privileged": {"mean": mean.tolist(), "std": std.tolist()}})
     torch.testing.assert_close(model.normalize_privileged(batch["privileged"]), (batch["privileged"] - mean) / std)

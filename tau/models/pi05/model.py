@@ -23,7 +23,7 @@ from tau.backbone.flow import sample_time
 from tau.backbone.pi05 import Prefix, append_to_prefix
 from tau.checkpoints.init import build_backbone
 from tau.models.base import BaseModel
-from tau.sim.privileged import PRIVILEGED_DIM, PRIVILEGED_SLICES
+from tau.sim.privileged import PRIVILEGED_DIM, PRIVILEGED_SLICES, privileged_stats
 
 OBSERVATION_KEYS = ("images", "image_masks", "task", "state")
 ACTION_HEADS = ("flow", "regression")
@@ -298,18 +298,7 @@ class ObjectAuxHead(nn.Module):
 
     def set_stats(self, rec) -> None:
         """`rec`: {"mean", "std"} of observation.privileged (PRIVILEGED_DIM,), the data set's statistics."""
-        rec = rec or {}
-        mean, std = (torch.as_tensor(rec.get(k, []), dtype=torch.float32) for k in ("mean", "std"))
-        if (
-            mean.shape != (PRIVILEGED_DIM,)
-            or std.shape != (PRIVILEGED_DIM,)
-            or not torch.isfinite(mean).all()
-            or not (torch.isfinite(std).all() and (std >= 0).all())
-        ):
-            raise ValueError(
-                f"object_aux needs the data set's mean and std of observation.privileged, shape ({PRIVILEGED_DIM},), "
-                f"finite, std >= 0 (meta/stats.json 'observation.privileged'); got {rec or 'none'}"
-            )
+        mean, std = (torch.from_numpy(v) for v in privileged_stats(rec, "object_aux"))
         self.target_mean.copy_(object_aux_slice(mean, self.keys))
         self.target_std.copy_(object_aux_slice(std, self.keys).clamp(min=OBJECT_AUX_STD_FLOOR))
 

@@ -26,6 +26,7 @@ import torch
 from torch import nn
 
 from tau.models.pi05 import Pi05, Pi05ModelConfig
+from tau.sim.privileged import privileged_stats
 
 PRIVILEGED_BATCH_KEY = "privileged"
 INPUT_NORMS = ("log1p", "zscore")
@@ -82,14 +83,10 @@ class PrivilegedPolicy(Pi05):
         super().set_data_stats(stats)
         if self.config.input_norm != "zscore":
             return
-        rec = stats.get(PRIVILEGED_BATCH_KEY) or {}
-        mean, std = (torch.as_tensor(rec.get(k, []), dtype=torch.float32) for k in ("mean", "std"))
-        shape = (self.config.privileged_dim,)
-        if mean.shape != shape or std.shape != shape or not torch.isfinite(mean).all() or not (std >= 0).all():
-            raise ValueError(
-                f"input_norm=zscore needs stats['privileged'] mean and std of shape {shape}, finite, std >= 0 "
-                f"(the data set's meta/stats.json 'observation.privileged'); got {rec or 'none'}"
-            )
+        rec = stats.get(PRIVILEGED_BATCH_KEY)
+        mean, std = (
+            torch.from_numpy(v) for v in privileged_stats(rec, "input_norm=zscore", self.config.privileged_dim)
+        )
         self.privileged_mean.copy_(mean)
         self.privileged_std.copy_(std.clamp(min=1e-3))  # constant dims (a task without them) stay 0, not inf
 
