@@ -120,10 +120,33 @@ def test_fused_selection_switch(batch):
     h, n_p = 10, 113
     prefix_out = torch.randn(2, n_p, model.backbone.config.vlm.width)
     fused, _ = model.limoe(torch.cat([prefix_out, model.force_tokens(batch["tactile"])], dim=1))
-    sel, _ = model.fuse(prefix_out, batch["tactile"])
+    real = torch.ones(2, n_p, dtype=torch.bool)
+    sel, _ = model.fuse(prefix_out, batch["tactile"], real)
     assert torch.equal(sel, fused[:, -1:].expand(-1, h, -1))  # the tactile token's fused output, broadcast
-    sel_up, _ = upstream.fuse(prefix_out, batch["tactile"])
+    sel_up, _ = upstream.fuse(prefix_out, batch["tactile"], real)
     assert torch.equal(sel_up, fused[:, -h:])  # upstream: the last H fused tokens
+
+
+def test_padded_prompt_positions_enter_the_fusion_without_their_gradient(batch):
+    """padded_prefix_grad=False (default): the same fused tokens as upstream's end-to-end gradient, but the padded
+    positions' outputs pass no gradient back to the VLM; the real positions' do, in both."""
+    model = build("forcevla").eval()
+    upstream = build("forcevla", padded_prefix_grad=True).eval()
+    upstream.load_state_dict(model.state_dict())
+    prefix_out = torch.randn(2, 40, model.backbone.config.vlm.width)
+    pad = torch.ones(2, 40, dtype=torch.bool)
+    pad[:, 30:] = False  # the prompt's padding
+    grads = []
+    for m in (model, upstream):
+        x = prefix_out.clone().requires_grad_(True)
+        sel, _ = m.fuse(x, batch["tactile"], pad)
+        sel.square().sum().backward()
+        grads.append((sel.detach(), x.grad))
+    (sel, g), (sel_up, g_up) = grads
+    assert torch.equal(sel, sel_up)
+    assert torch.all(g[:, 30:] == 0) and g_up[:, 30:].abs().sum() > 0
+    torch.testing.assert_close(g[:, :30], g_up[:, :30])
+    assert g[:, :30].abs().sum() > 0
 
 
 def test_deterministic_fusion_switch_turns_off_dropout_and_jitter_in_training():

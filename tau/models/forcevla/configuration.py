@@ -53,6 +53,11 @@ class ForceVLAConfig(Pi05ModelConfig):
         default 2048, which is gemma_2b's width).
     deterministic_fusion: True reproduces upstream's call of the block with deterministic=True
         (no dropout and no router jitter, also in training); False (default) trains them.
+    padded_prefix_grad: whether the fusion's gradient reaches the VLM through the padded prompt positions'
+        outputs. False (default, ours): those outputs still enter the block (the forward is upstream's) but
+        are detached. True: upstream's end-to-end gradient. Trained from scratch at the CPU recipe, that
+        gradient alone (8 % of the prefix positions) carries the training gradient norm to 1e5-1e11 (against
+        ~1 for every other Table 1 row; clipped to 1, the action expert barely learns: results/sim/table1/).
     """
 
     action_heads = ("flow",)  # it samples its own flow (its own verbs): no action_head=regression
@@ -72,6 +77,7 @@ class ForceVLAConfig(Pi05ModelConfig):
     dropout: float = 0.1
     expert_mlp_dim: int | None = None
     deterministic_fusion: bool = False
+    padded_prefix_grad: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -122,8 +122,13 @@ class ForceVLAModel(Pi05):
         return (*super().batch_keys, "tactile")
 
     # ------------------------------------------------------------------ fusion
-    def fuse(self, prefix_out: torch.Tensor, tactile: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        """prefix_out (B, Np, W_vlm), tactile maps -> the fused tokens added to the H expert outputs (B, H, W_exp)."""
+    def fuse(
+        self, prefix_out: torch.Tensor, tactile: torch.Tensor, prefix_pad: torch.Tensor
+    ) -> tuple[torch.Tensor, dict]:
+        """prefix_out (B, Np, W_vlm), tactile maps, prefix_pad (B, Np) True = real token -> the fused tokens
+        added to the H expert outputs (B, H, W_exp)."""
+        if not self.config.padded_prefix_grad:  # the padded positions' outputs enter, without their gradient
+            prefix_out = torch.where(prefix_pad[..., None], prefix_out, prefix_out.detach())
         z = self.force_tokens(tactile).to(prefix_out.dtype)  # (B, T, W_vlm)
         fused, stats = self.limoe(torch.cat([prefix_out, z], dim=1))  # (B, Np + T, W_exp)
         h = self.backbone.config.action_horizon
@@ -148,7 +153,7 @@ class ForceVLAModel(Pi05):
         prefix_out, suffix_out, _ = bb.paligemma_with_expert(
             prefix.embs, suffix.embs, make_attention_mask(pad, ar), position_ids_from_pad(pad), suffix.cond
         )
-        selected, stats = self.fuse(prefix_out, batch["tactile"])
+        selected, stats = self.fuse(prefix_out, batch["tactile"], prefix.pad_masks)
         v_t = bb.action_out_proj(selected + suffix_out[:, -bcfg.action_horizon :])  # (B, H, A)
         real_dims = None if bcfg.loss_over_padded_dims else bcfg.action_dim
         il, il_per_sample = vla_ops.masked_step_mean(flow_matching_loss(target, v_t, real_dims), batch["action_is_pad"])
@@ -166,7 +171,7 @@ class ForceVLAModel(Pi05):
             position_ids_from_pad(prefix.pad_masks),
             fill_cache=True,
         )
-        selected, _ = self.fuse(prefix_out, batch["tactile"])  # (B, H, W_exp)
+        selected, _ = self.fuse(prefix_out, batch["tactile"], prefix.pad_masks)  # (B, H, W_exp)
         shape = self.noise_shape(prefix.embs.shape[0])
         x = vla_ops.noise_or_draw(shape, prefix.embs.device, prefix.embs.dtype, noise)
 
