@@ -14,6 +14,9 @@ Resumable at two levels: a finished job is skipped by its files (a training run 
 checkpoints/last/ is at trainer.max_steps; an evaluation's results.json), and a training job killed
 midway resumes from its own checkpoints/last.ckpt (those seeds go into a multirun with
 `ckpt_path=last` and their fixed run directories; seeds never started into one with `ckpt_path=null`).
+A seed whose run directory is absent but whose train.json and evaluations are in the results directory
+(a fresh clone of committed results) is kept as recorded, so `seeds=3` adds seeds 1 and 2 to a study
+recorded at one (`recorded_seed`; it refuses a record trained with other overrides).
 Run directories (checkpoints) live under `runs` (outputs/experiments/, not committed); the small
 result files go to results/sim/<study>/ (`tau.experiments.tables.collect`).
 """
@@ -108,6 +111,37 @@ def eval_dir(run: Path, variant: str, step: int | None = None) -> Path:
 
 def eval_done(run: Path, variant: str, step: int | None = None) -> bool:
     return (eval_dir(run, variant, step) / "results.json").is_file()
+
+
+def _comparable(overrides: list[str]) -> list[str]:
+    """A training job's overrides without its seed and resume flag, and with a base named only as present."""
+    keep = [o for o in overrides if not o.startswith(("seed=", "ckpt_path="))]
+    return sorted("backbone.init=<base>" if o.startswith("backbone.init=") else o for o in keep)
+
+
+def recorded_seed(cfg: RunConfig, study: Study, row: Row, seed: int) -> bool:
+    """True when the study's results directory already holds this seed (train.json and every evaluation this
+    study makes) and its run directory is not here (a fresh clone of committed results, or deleted
+    checkpoints): the seed is then not trained or evaluated again. Raises when the record was trained
+    with other overrides than this invocation would use (e.g. from a base, where this one is from scratch)."""
+    from tau.experiments.tables import results_dir
+
+    if study is BASE or seed_dir(cfg, study, row, seed).exists():  # a base's product is its checkpoint
+        return False
+    dest = results_dir(cfg, study) / "runs" / row.name / f"seed{seed}"
+    tags = [*study.variants, *(f"nominal_step{step}" for step in row.eval_steps)]
+    if not (dest / "train.json").is_file() or not all((dest / f"eval_{t}.json").is_file() for t in tags):
+        return False
+    recorded = json.loads((dest / "train.json").read_text()).get("overrides")
+    from_base = study.uses_base and base_choice(cfg, row.base) != "none"
+    wanted = train_overrides(cfg, study, row, "<base>" if from_base else None)
+    if not isinstance(recorded, list) or _comparable(recorded) != _comparable(wanted):
+        raise ValueError(
+            f"{dest}/train.json records seed {seed} of {study.name}/{row.name} trained with overrides "
+            f"{recorded}, but this invocation trains with {wanted}: pass results=DIR to record this "
+            "invocation apart, or seeds= / base= as the record was made"
+        )
+    return True
 
 
 def row_available(row: Row) -> str:
@@ -245,10 +279,11 @@ def run_study(study: Study, cfg: RunConfig) -> dict:
         raise ValueError(
             f"rows={cfg.rows}: {sorted(unknown)} are not rows of {study.name} ({[r.name for r in study.rows]})"
         )
-    # each base the wanted rows start from (π0.5's for all but π0), trained first when missing
-    needed = dict.fromkeys(r.base for r in wanted if not row_available(r)) if study.uses_base else {}
-    bases = {name: ensure_base(cfg, name) for name in needed}
     seeds = list(range(cfg.n_seeds))
+    recorded = {r.name: [s for s in seeds if recorded_seed(cfg, study, r, s)] for r in wanted if not row_available(r)}
+    # each base the rows still to run start from (π0.5's for all but π0), trained first when missing
+    to_run = [r for r in wanted if r.name in recorded and len(recorded[r.name]) < len(seeds)]
+    bases = {name: ensure_base(cfg, name) for name in dict.fromkeys(r.base for r in to_run)} if study.uses_base else {}
     skipped, wall = {}, {}
     log = Path(cfg.runs) / study.name / cfg.scale / "study.log"
     for row in wanted:
@@ -257,21 +292,28 @@ def run_study(study: Study, cfg: RunConfig) -> dict:
             skipped[row.name] = why
             print(f"[experiments] {study.name}/{row.name}: not run ({why})", flush=True)
             continue
-        pending = [s for s in seeds if not training_done(seed_dir(cfg, study, row, s))]
+        base, kept = bases.get(row.base), recorded[row.name]
+        if kept:
+            print(
+                f"[experiments] {study.name}/{row.name}: seed(s) {kept} recorded in the results, not run again",
+                flush=True,
+            )
+        todo = [s for s in seeds if s not in kept]
+        pending = [s for s in todo if not training_done(seed_dir(cfg, study, row, s))]
         started = [s for s in pending if (seed_dir(cfg, study, row, s) / "checkpoints" / "last.ckpt").is_file()]
         for group, resume in ((started, True), ([s for s in pending if s not in started], False)):
             if group:  # a killed job continues from its own last.ckpt; the others start fresh
                 key = f"{row.name}/train" + ("_resumed" if resume else "")
-                cmd = train_command(cfg, study, row, group, bases.get(row.base), resume)
+                cmd = train_command(cfg, study, row, group, base, resume)
                 wall[key] = run_command(cmd, cfg, log)
         for variant in study.variants if study is not BASE else ():
-            runs = [seed_dir(cfg, study, row, s) for s in seeds if not eval_done(seed_dir(cfg, study, row, s), variant)]
+            runs = [seed_dir(cfg, study, row, s) for s in todo if not eval_done(seed_dir(cfg, study, row, s), variant)]
             if runs:
                 wall[f"{row.name}/eval_{variant}"] = run_command(eval_command(cfg, study, row, runs, variant), cfg, log)
         for step in row.eval_steps:
             runs = [
                 seed_dir(cfg, study, row, s)
-                for s in seeds
+                for s in todo
                 if not eval_done(seed_dir(cfg, study, row, s), "nominal", step)
             ]
             if runs:
@@ -285,6 +327,7 @@ def run_study(study: Study, cfg: RunConfig) -> dict:
         "base": bases.get("pi05_base"),
         **({"base_pi0": bases["pi0_base"]} if "pi0_base" in bases else {}),
         "skipped_rows": skipped,
+        "recorded_seeds": {name: kept for name, kept in recorded.items() if kept},
         "command": shlex.join(["python", "-m", "tau.experiments", *sys.argv[1:]]) if sys.argv[1:] else None,
         "this_invocation_wall_s": round(time.time() - t0, 1),
         "this_invocation_job_wall_s": {k: round(v, 1) for k, v in wall.items()},

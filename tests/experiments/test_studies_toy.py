@@ -53,6 +53,17 @@ def test_table2_trains_evaluates_writes_and_resumes(tmp_path):
     assert "python train.py" not in again.stdout and "python eval.py" not in again.stdout
     history = json.loads((out / "study.json").read_text())
     assert len(history["invocations"]) == 2 and history["invocations"][1]["this_invocation_job_wall_s"] == {}
+    assert history["invocations"][1]["recorded_seeds"] == {}  # run directories here: nothing taken from the record
+
+    # a fresh clone of the results (no run directory): seeds=3 keeps the two recorded seeds, trains the third
+    import shutil
+
+    shutil.rmtree(tmp_path / "runs" / "table2" / "toy" / "no_tactile")
+    more = _study(tmp_path, "table2", "seeds=3", "rows=no_tactile")
+    assert "seed(s) [0, 1] recorded" in more.stdout and "seed=2 " in more.stdout
+    rows = {r["name"]: r for r in json.loads((out / "table.json").read_text())["rows"]}
+    assert rows["no_tactile"]["variants"]["nominal"]["all"]["seeds"] == 3
+    assert rows["tau_wrist"]["variants"]["nominal"]["all"]["seeds"] == 2
 
     # the notebook reads the study's results and a run's SSL weights
     import nbformat

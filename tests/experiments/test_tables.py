@@ -202,3 +202,51 @@ def test_a_resolved_pair_against_the_paper_s_order_is_named(tmp_path):
         _write(tmp_path, TABLE2, row, 0, "nominal", _result(TABLE2, dict.fromkeys(TABLE2.tasks, trials)))
     md = markdown(build_table(tmp_path, TABLE2), TABLE2)
     assert "ours: w/o Tactile Module (= π0.5) > τ (Ours) (differs from the paper's;" in md
+
+
+def _record(results, study, row, seed, overrides):
+    """A seed as a committed study records it: train.json and its evaluations, no run directory."""
+    dest = results / study.name / "runs" / row.name / f"seed{seed}"
+    dest.mkdir(parents=True)
+    (dest / "train.json").write_text(json.dumps({"overrides": [*overrides, f"seed={seed}", "ckpt_path=null"]}))
+    for variant in study.variants:
+        (dest / f"eval_{variant}.json").write_text("{}")
+
+
+def test_seeds_recorded_in_the_results_are_kept_and_only_new_seeds_run(tmp_path, capsys):
+    from tau.experiments.runner import run_study, train_overrides
+
+    (row,) = [r for r in TABLE1.rows if r.name == "pi05"]
+    results = tmp_path / "results"
+    cfg = RunConfig(seeds=3, rows="pi05", base="none", runs=str(tmp_path / "runs"), results=str(results), dry_run=True)
+    _record(results, TABLE1, row, 0, train_overrides(cfg, TABLE1, row, None))
+    manifest = run_study(TABLE1, cfg)
+    out = capsys.readouterr().out
+    assert manifest["recorded_seeds"] == {"pi05": [0]} and "seed(s) [0] recorded" in out
+    (train,) = [line for line in out.splitlines() if "python train.py" in line]
+    assert "seed=1,2" in train and "backbone.init" not in train
+    (evals,) = [line for line in out.splitlines() if "python eval.py" in line]
+    assert "seed0" not in evals and "seed1" in evals and "seed2" in evals
+
+    # a run directory that exists wins over the record: seed 0 is trained here again
+    (tmp_path / "runs" / "table1" / "cpu" / "pi05" / "seed0").mkdir(parents=True)
+    assert run_study(TABLE1, cfg)["recorded_seeds"] == {}
+    assert "seed=0,1,2" in capsys.readouterr().out
+
+    # a record trained otherwise (here: from a base) is refused, not mixed into this invocation's table
+    other = tmp_path / "other"
+    _record(other, TABLE1, row, 0, train_overrides(cfg, TABLE1, row, "/elsewhere/base/last"))
+    with pytest.raises(ValueError, match=r"seed0/train.json records seed 0 of table1/pi05.*results=DIR"):
+        run_study(TABLE1, RunConfig(**{**cfg.__dict__, "results": str(other), "runs": str(tmp_path / "r2")}))
+
+
+def test_a_study_recorded_at_every_seed_trains_no_base(tmp_path, capsys):
+    from tau.experiments.runner import run_study, train_overrides
+
+    (row,) = [r for r in TABLE2.rows if r.name == "no_ssl"]
+    results = tmp_path / "results"
+    cfg = RunConfig(seeds=2, rows="no_ssl", runs=str(tmp_path / "runs"), results=str(results), dry_run=True)
+    for seed in (0, 1):
+        _record(results, TABLE2, row, seed, train_overrides(cfg, TABLE2, row, "/the/base/of/another/clone"))
+    assert run_study(TABLE2, cfg)["recorded_seeds"] == {"no_ssl": [0, 1]}
+    assert "python " not in capsys.readouterr().out  # neither the base nor the row is trained or evaluated
