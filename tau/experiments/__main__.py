@@ -11,7 +11,9 @@
     python -m tau.experiments readme                  # README's results section from results/sim/*
 
 Keys: tau.experiments.runner.RunConfig (seeds, scale, rows, runs, results, trials, base, base_pi0, dry_run).
-A killed study continues where it stopped when the same command is run again.
+A killed study continues where it stopped when the same command is run again; seeds recorded under
+results/sim/<study>/runs/ whose run directories are not here (a fresh clone) are kept, not rerun, so
+`table1 seeds=2 base=none` in a clone of the committed seed-0 record trains and evaluates seed 1 only.
 """
 
 from __future__ import annotations
