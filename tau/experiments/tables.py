@@ -216,21 +216,26 @@ def markdown(table: dict, study: Study) -> str:
             continue
         seeds = rows[0]["variants"][variant]["all"]["seeds"]
         trials = rows[0]["variants"][variant]["all"]["tasks"][tasks[0]][0]["trials"] // max(seeds, 1)
+        counts = sorted({r["variants"][variant]["all"]["seeds"] for r in rows})
+        mixed = len(counts) > 1  # rows recorded at different numbers of seeds: each row says its own
+        over = f"each row's seeds ({counts[0]}-{counts[-1]}, column Seeds)" if mixed else f"{seeds} seed(s)"
         head = f"**{VARIANT_LABELS[variant]}**, " if len(study.variants) > 1 else ""
-        lines.append(f"{head}stage-wise success (%), mean over {seeds} seed(s) × {trials} trials per task")
+        lines.append(f"{head}stage-wise success (%), mean over {over} × {trials} trials per task")
         lines.append("")
         lines.append(
             "| Model / Task | "
+            + ("Seeds | " if mixed else "")
             + " | ".join(f"{DISPLAY[t][0]}<br>{' / '.join(DISPLAY[t][1])}" for t in tasks)
             + " | Avg. |"
         )
-        lines.append("|---" * (len(tasks) + 2) + "|")
+        lines.append("|---" * (len(tasks) + 2 + mixed) + "|")
         for r in rows:
             v = r["variants"][variant]["all"]
             avg = v["avg"]
             spread = f" ± {avg['std']:.2f}" if v["seeds"] > 1 else ""
             lines.append(
                 f"| {r['label']} | "
+                + (f"{v['seeds']} | " if mixed else "")
                 + " | ".join(_cell(v["tasks"][t]) for t in tasks)
                 + f" | {avg['mean']:.2f}{spread} |"
             )

@@ -97,6 +97,13 @@ def test_table2_counts_stages_per_seed_and_averages_final_stages(tmp_path):
     assert "(the paper's where resolved;" in md
     csv_text = table_csv(table)
     assert "tau_wrist,τ (Ours),nominal,all,plug_insertion,Insertion,75.0,35.36,6,8" in csv_text
+    assert "Seeds" not in md and "mean over 2 seed(s) × 4 trials" in md
+
+    # a row recorded at fewer seeds than another: the table says how many each row has
+    (tmp_path / "runs" / "no_tactile" / "seed1" / "eval_nominal.json").unlink()
+    md = markdown(build_table(tmp_path, TABLE2), TABLE2)
+    assert "mean over each row's seeds (1-2, column Seeds) × 4 trials per task" in md
+    assert "| τ (Ours) | 2 | 88 / 75 / 75 |" in md and "| w/o Tactile Module (= π0.5) | 1 | 100 / 0 / 0 |" in md
 
 
 def test_generalization_splits_the_two_object_and_distractor_sets(tmp_path):
