@@ -104,9 +104,20 @@ def training_done(run: Path) -> bool:
     return isinstance(want, int) and isinstance(step, int) and step >= want
 
 
+def eval_tag(variant: str, step: int | None = None) -> str:
+    """An evaluation's name: <variant> (the last checkpoint) or <variant>_step<N> (checkpoint step_N)."""
+    return variant if step is None else f"{variant}_step{step}"
+
+
+def study_evals(study: Study, row: Row) -> list[tuple[str, int | None]]:
+    """(variant, step) of every evaluation the study makes of one seed of `row`: each variant of the last
+    checkpoint, then the nominal one at each of the row's eval_steps (a base is not evaluated by its study)."""
+    variants = study.variants if study is not BASE else ()
+    return [(v, None) for v in variants] + [("nominal", step) for step in row.eval_steps]
+
+
 def eval_dir(run: Path, variant: str, step: int | None = None) -> Path:
-    """<run>/eval/<variant> (the last checkpoint) or <run>/eval/<variant>_step<N> (checkpoint step_N)."""
-    return run / "eval" / (variant if step is None else f"{variant}_step{step}")
+    return run / "eval" / eval_tag(variant, step)
 
 
 def eval_done(run: Path, variant: str, step: int | None = None) -> bool:
@@ -129,8 +140,8 @@ def recorded_seed(cfg: RunConfig, study: Study, row: Row, seed: int) -> bool:
     if study is BASE or seed_dir(cfg, study, row, seed).exists():  # a base's product is its checkpoint
         return False
     dest = results_dir(cfg, study) / "runs" / row.name / f"seed{seed}"
-    tags = [*study.variants, *(f"nominal_step{step}" for step in row.eval_steps)]
-    if not (dest / "train.json").is_file() or not all((dest / f"eval_{t}.json").is_file() for t in tags):
+    evals = [dest / f"eval_{eval_tag(v, step)}.json" for v, step in study_evals(study, row)]
+    if not (dest / "train.json").is_file() or not all(f.is_file() for f in evals):
         return False
     recorded = json.loads((dest / "train.json").read_text()).get("overrides")
     from_base = study.uses_base and base_choice(cfg, row.base) != "none"
@@ -192,8 +203,8 @@ def eval_command(
     """step: evaluate each run's checkpoints/step_<step>/ instead of its last checkpoint."""
     scale = cfg.scale_config
     ckpts = runs if step is None else [r / "checkpoints" / f"step_{step:06d}" for r in runs]
-    out = "${ckpt}/eval/" + variant if step is None else "${ckpt}/../../eval/" + f"{variant}_step{step}"
-    tag = variant if step is None else f"{variant}_step{step}"
+    tag = eval_tag(variant, step)
+    out = "${ckpt}/eval/" + tag if step is None else "${ckpt}/../../eval/" + tag
     return [
         sys.executable,
         "eval.py",
@@ -306,19 +317,12 @@ def run_study(study: Study, cfg: RunConfig) -> dict:
                 key = f"{row.name}/train" + ("_resumed" if resume else "")
                 cmd = train_command(cfg, study, row, group, base, resume)
                 wall[key] = run_command(cmd, cfg, log)
-        for variant in study.variants if study is not BASE else ():
-            runs = [seed_dir(cfg, study, row, s) for s in todo if not eval_done(seed_dir(cfg, study, row, s), variant)]
+        for variant, step in study_evals(study, row):
+            runs = [seed_dir(cfg, study, row, s) for s in todo]
+            runs = [run for run in runs if not eval_done(run, variant, step)]
             if runs:
-                wall[f"{row.name}/eval_{variant}"] = run_command(eval_command(cfg, study, row, runs, variant), cfg, log)
-        for step in row.eval_steps:
-            runs = [
-                seed_dir(cfg, study, row, s)
-                for s in todo
-                if not eval_done(seed_dir(cfg, study, row, s), "nominal", step)
-            ]
-            if runs:
-                cmd = eval_command(cfg, study, row, runs, "nominal", step)
-                wall[f"{row.name}/eval_nominal_step{step}"] = run_command(cmd, cfg, log)
+                cmd = eval_command(cfg, study, row, runs, variant, step)
+                wall[f"{row.name}/eval_{eval_tag(variant, step)}"] = run_command(cmd, cfg, log)
     manifest = {
         "study": study.name,
         "scale": cfg.scale,

@@ -107,7 +107,7 @@ def train_summary(run: Path) -> dict:
 
 def collect(study: Study, cfg, manifest: dict) -> Path:
     """Copy the jobs' small outputs into the results directory, update study.json, rebuild the tables."""
-    from tau.experiments.runner import eval_dir, seed_dir, training_done
+    from tau.experiments.runner import eval_dir, eval_tag, seed_dir, study_evals, training_done
     from tau.sim.evaluate import provenance
 
     out = results_dir(cfg, study)
@@ -120,14 +120,11 @@ def collect(study: Study, cfg, manifest: dict) -> Path:
                 if (run / "csv" / "metrics.csv").is_file():
                     dest.mkdir(parents=True, exist_ok=True)
                     shutil.copyfile(run / "csv" / "metrics.csv", dest / "metrics.csv")
-            evals = [(v, None) for v in (study.variants if study is not BASE else ())]
-            evals += [("nominal", step) for step in row.eval_steps]
-            for variant, step in evals:
+            for variant, step in study_evals(study, row):
                 res = eval_dir(run, variant, step) / "results.json"
                 if res.is_file():
                     compact = compact_eval(json.loads(res.read_text()))
-                    tag = variant if step is None else f"{variant}_step{step}"
-                    _atomic_write(dest / f"eval_{tag}.json", json.dumps(compact, indent=1) + "\n")
+                    _atomic_write(dest / f"eval_{eval_tag(variant, step)}.json", json.dumps(compact, indent=1) + "\n")
     history_file = out / "study.json"
     history = json.loads(history_file.read_text()) if history_file.is_file() else {"invocations": []}
     history.update(study=study.name, title=study.title, scale=cfg.scale)
