@@ -25,6 +25,7 @@ ATTN_IMPLEMENTATIONS = ("sdpa", "eager")
 TOKENIZERS = ("byte", "sentencepiece")
 ARCHS = ("pi05", "pi0")
 STATE_ENCODINGS = ("text", "continuous", "suffix")  # "suffix" is π0's and only π0's
+VISION_TOWERS = ("siglip", "cnn")  # "cnn" is ours, a CPU-scale analysis lever (tau/backbone/cnn.py)
 BYTE_VOCAB_SIZE = 259  # 256 bytes + pad, bos, eos (see tokenizer.ByteTokenizer)
 
 
@@ -63,6 +64,19 @@ class SiglipSpec:
         )
         if self.width % self.num_heads:
             raise ValueError(f"SiglipSpec.width={self.width} is not divisible by num_heads={self.num_heads}")
+
+
+def check_cnn_spec(spec: SiglipSpec) -> None:
+    """The conv tower (`vision_tower="cnn"`) needs a power-of-two patch >= 2 and a width it can halve back."""
+    p = spec.patch_size
+    if p < 2 or p & (p - 1):
+        raise ValueError(f"vision_tower='cnn' needs vision.patch_size a power of two >= 2, got {p}")
+    stages = p.bit_length() - 1
+    if spec.width % (1 << (stages - 1)):
+        raise ValueError(
+            f"vision_tower='cnn': vision.width={spec.width} must be divisible by {1 << (stages - 1)} "
+            f"(its {stages} stride-2 stages halve the channels back from the width)"
+        )
 
 
 @dataclass(frozen=True)
@@ -160,6 +174,10 @@ class Pi05Config:
         arch: "pi05" (π0.5: adaRMSNorm expert, no state token in the suffix) or "pi0" (π0: a
             `state_proj` token opens the suffix and `action_time_mlp_in/out` mix time and actions).
         vision: SigLIP vision tower spec.
+        vision_tower: "siglip" (π0.5's, the default) or "cnn" (ours, an analysis lever of the CPU-scale
+            ladder, never a paper row: a from-scratch convolutional trunk with the same token interface,
+            reading `vision.width`, `depth` and `patch_size`; `tau/backbone/cnn.py`). Only SigLIP
+            towers are exported to or loaded from the openpi / LeRobot layouts.
         vlm: Gemma language model spec (prefix stream).
         expert: Gemma action expert spec (suffix stream); same depth/heads/head_dim as `vlm`.
         image_size: square input resolution in pixels (224 for the reference).
@@ -201,6 +219,7 @@ class Pi05Config:
     expert: GemmaSpec
     image_size: int
     vocab_size: int
+    vision_tower: str = "siglip"
     arch: str = "pi05"
     tokenizer: str = "byte"
     tokenizer_path: str | None = None
@@ -249,6 +268,10 @@ class Pi05Config:
             raise ValueError(
                 f"Pi05Config.attn_implementation={self.attn_implementation!r}; expected one of {ATTN_IMPLEMENTATIONS}"
             )
+        if self.vision_tower not in VISION_TOWERS:
+            raise ValueError(f"Pi05Config.vision_tower={self.vision_tower!r}; expected one of {VISION_TOWERS}")
+        if self.vision_tower == "cnn":
+            check_cnn_spec(self.vision)
         if self.arch not in ARCHS:
             raise ValueError(f"Pi05Config.arch={self.arch!r}; expected one of {ARCHS}")
         if self.state_encoding not in STATE_ENCODINGS:

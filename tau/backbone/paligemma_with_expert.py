@@ -30,6 +30,7 @@ from torch import nn
 from torch.utils.checkpoint import checkpoint
 
 from tau.backbone.attention import attention
+from tau.backbone.cnn import CnnVisionTower
 from tau.backbone.config import Pi05Config
 from tau.backbone.gemma import GemmaDecoderLayer, GemmaExpertWrapper, GemmaStack, apply_rotary, rotary_cos_sin
 from tau.backbone.vision import MultiModalProjector, SiglipVisionTower
@@ -37,12 +38,19 @@ from tau.backbone.vision import MultiModalProjector, SiglipVisionTower
 KVCache = list[tuple[torch.Tensor, torch.Tensor]]  # per layer (k, v), each (B, Hkv, Np, D)
 
 
+def vision_tower(config: Pi05Config) -> nn.Module:
+    """SigLIP (π0.5's) or the CPU-scale conv tower (`config.vision_tower`), one interface."""
+    if config.vision_tower == "cnn":
+        return CnnVisionTower(config.vision, config.image_size)
+    return SiglipVisionTower(config.vision, config.image_size, config.attn_implementation)
+
+
 class PaliGemmaModel(nn.Module):
     """The reference `paligemma.model`: vision_tower, multi_modal_projector, language_model."""
 
     def __init__(self, config: Pi05Config) -> None:
         super().__init__()
-        self.vision_tower = SiglipVisionTower(config.vision, config.image_size, config.attn_implementation)
+        self.vision_tower = vision_tower(config)
         self.vision_tower.gradient_checkpointing = config.gradient_checkpointing  # openpi checkpoints SigLIP too
         self.multi_modal_projector = MultiModalProjector(config.vision.width, config.vlm.width)
         self.language_model = GemmaStack(config.vlm, vocab_size=config.vocab_size, cond_dim=None)

@@ -44,7 +44,7 @@ from tau.checkpoints.load import LoadReport, load_weights, read_checkpoint
 from tau.checkpoints.norm_stats import check_norm_stats_dims, stats_summary
 
 TRAINED_WITH = ("loss_over_padded_dims", "state_encoding", "pad_state_in_prompt", "max_token_len")
-ARCHITECTURE = ("arch", "vision", "vlm", "expert", "image_size", "vocab_size", "max_action_dim")
+ARCHITECTURE = ("arch", "vision_tower", "vision", "vlm", "expert", "image_size", "vocab_size", "max_action_dim")
 
 
 def backbone_config_for_init(path: str | Path, config: Pi05Config, conventions: str | None = None) -> Pi05Config:

@@ -39,6 +39,8 @@ PARTS = ("vision_tower", "multi_modal_projector", "language_model", "gemma_exper
 
 
 def _vision(config: Pi05Config) -> dict[str, Shape]:
+    if config.vision_tower == "cnn":
+        return _cnn_vision(config)
     v = config.vision
     w, m, p = v.width, v.mlp_dim, v.patch_size
     keys: dict[str, Shape] = {
@@ -60,6 +62,28 @@ def _vision(config: Pi05Config) -> dict[str, Shape]:
         keys[f"{layer}mlp.fc2.bias"] = (w,)
     keys["post_layernorm.weight"] = (w,)
     keys["post_layernorm.bias"] = (w,)
+    return {VISION + k: s for k, s in keys.items()}
+
+
+def _cnn_vision(config: Pi05Config) -> dict[str, Shape]:
+    """The conv tower's tensors (`tau/backbone/cnn.py`, ours): stride-2 stages, residual blocks, positions."""
+    from tau.backbone.cnn import cnn_channels
+
+    w = config.vision.width
+    keys: dict[str, Shape] = {}
+    for i, (c_in, c) in enumerate(
+        zip([3, *cnn_channels(config.vision)[:-1]], cnn_channels(config.vision), strict=True)
+    ):
+        stage = f"embeddings.down.{i}."
+        keys |= {f"{stage}conv.weight": (c, c_in, 3, 3), f"{stage}conv.bias": (c,)}
+        keys |= {f"{stage}norm.weight": (c,), f"{stage}norm.bias": (c,)}
+    keys["embeddings.position_embedding.weight"] = (config.num_image_tokens, w)
+    for j in range(config.vision.depth):
+        for k in ("1", "2"):
+            block = f"encoder.layers.{j}."
+            keys |= {f"{block}norm{k}.weight": (w,), f"{block}norm{k}.bias": (w,)}
+            keys |= {f"{block}conv{k}.weight": (w, w, 3, 3), f"{block}conv{k}.bias": (w,)}
+    keys |= {"post_layernorm.weight": (w,), "post_layernorm.bias": (w,)}
     return {VISION + k: s for k, s in keys.items()}
 
 

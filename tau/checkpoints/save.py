@@ -115,6 +115,11 @@ def _converted_meta(meta: CheckpointMeta, arch: str, conventions: Conventions, r
 
 
 def _check_exportable(config, layout: str) -> None:
+    if config.vision_tower != "siglip" and layout in ("openpi", "lerobot"):
+        raise LayoutError(
+            f"vision_tower={config.vision_tower!r} (the CPU-scale conv tower) has no equivalent in the {layout} "
+            "layout: openpi and LeRobot π0.5 read images through SigLIP"
+        )
     if config.state_encoding == "continuous" and layout in ("openpi", "lerobot"):
         raise LayoutError(
             f"state_encoding='continuous' (a state_proj prefix token) has no equivalent in the {layout} layout: "

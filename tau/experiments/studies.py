@@ -247,6 +247,18 @@ LADDER = Study(
             "4: π0.5 (vision), 8 px patches at peak lr 3e-3, DART demonstrations",
             ("ablation=no_tactile", "backbone.vision.patch_size=8", "optim.lr=3e-3", DART),
         ),
+        # a convolutional tower (ours, Pi05Config.vision_tower=cnn: stride-2 convs and residual blocks with the
+        # ViT's token grid), the standard from-scratch encoder of visuomotor policies: does locality let it see?
+        Row(
+            "pi05_dart_lr3e-3_cnn",
+            "4: π0.5 (vision) with a convolutional vision tower, peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "backbone.vision_tower=cnn", "optim.lr=3e-3", DART),
+        ),
+        Row(
+            "pi05_cnn",
+            "4: π0.5 (vision) with a convolutional vision tower, the recipe",
+            ("ablation=no_tactile", "backbone.vision_tower=cnn"),
+        ),
         # tau.sim.perception: the untrained tower's tokens locate the object better than the trained ones'
         # (linear read-out on held-out seeds); the same row with the tower kept at its initialization
         Row(
