@@ -268,6 +268,7 @@ def _infer_config(path, entries, meta: CheckpointMeta, sidecar, arch: str, visio
     try:
         return Pi05Config(
             vision=vision,
+            vision_tower=side.get("vision_tower", "siglip"),
             vlm=vlm,
             expert=expert,
             image_size=image_size,
@@ -295,6 +296,8 @@ def _variant(name: str, path: Path) -> GemmaSpec:
 
 
 def _infer_vision(path, entries, side: dict, vision_num_heads: int | None) -> tuple[SiglipSpec, int]:
+    if side.get("vision_tower", "siglip") != "siglip":
+        return _sidecar_vision(path, entries, side)
     width, _, patch, _ = _shape(entries, VISION + "embeddings.patch_embedding.weight", path)
     positions = _shape(entries, VISION + "embeddings.position_embedding.weight", path)[0]
     side_len = math.isqrt(positions)
@@ -315,6 +318,16 @@ def _infer_vision(path, entries, side: dict, vision_num_heads: int | None) -> tu
     if "vision" in side and SiglipSpec(**side["vision"]) != spec:
         raise ShapeMismatchError(f"{path}: {SIDECAR} vision {side['vision']} disagrees with the tensors ({spec})")
     return spec, side_len * patch
+
+
+def _sidecar_vision(path, entries, side: dict) -> tuple[SiglipSpec, int]:
+    """A τ checkpoint's conv tower (`vision_tower="cnn"`): its spec is the sidecar's, its grid the tensors'."""
+    spec = SiglipSpec(**side["vision"])
+    positions = _shape(entries, VISION + "embeddings.position_embedding.weight", path)[0]
+    side_len = math.isqrt(positions)
+    if side_len * side_len != positions:
+        raise ShapeMismatchError(f"{path}: {positions} vision positions are not a square grid of patches")
+    return spec, side_len * spec.patch_size
 
 
 def _conventions(layout, arch, meta: CheckpointMeta, sidecar, stats, config: Pi05Config) -> Conventions:

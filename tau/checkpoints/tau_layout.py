@@ -86,6 +86,7 @@ def read_sidecar(directory: Path) -> dict:
         "format": SIDECAR_FORMAT,
         "arch": bb["arch"],
         "vision": bb["vision"],
+        "vision_tower": bb.get("vision_tower", "siglip"),
         "vlm": bb["vlm"],
         "expert": bb["expert"],
         "conventions": conventions,
