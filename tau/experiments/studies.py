@@ -254,6 +254,18 @@ LADDER = Study(
             "4: π0.5 (vision) with a convolutional vision tower, peak lr 3e-3, DART demonstrations",
             ("ablation=no_tactile", "backbone.vision_tower=cnn", "optim.lr=3e-3", DART),
         ),
+        # the conv tower grasps no more than the ViT: does the policy read its joint state instead of the images
+        # (the joint state alone locates the object to 20-25 mm, the vision rows' level)? Training-only state noise
+        Row(
+            "pi05_dart_lr3e-3_state_noise",
+            "4: π0.5 (vision) at peak lr 3e-3, state noise 0.05 rad in training, DART demonstrations",
+            ("ablation=no_tactile", "optim.lr=3e-3", "data.state_noise_std=0.05", DART),
+        ),
+        Row(
+            "pi05_dart_lr3e-3_state_noise0.2",
+            "4: π0.5 (vision) at peak lr 3e-3, state noise 0.2 rad in training, DART demonstrations",
+            ("ablation=no_tactile", "optim.lr=3e-3", "data.state_noise_std=0.2", DART),
+        ),
         Row(
             "pi05_cnn",
             "4: π0.5 (vision) with a convolutional vision tower, the recipe",
