@@ -14,6 +14,12 @@ noise, `tau.sim.experts.ExpertConfig`); the policy is queried on the live observ
   index k, the expert's lead a[t+k] - q[t] (joint targets minus the joint state at the query) against
   the predicted one: the RMS of each, the RMS error, the least-squares slope (predicted on expert) and
   their correlation, over the 7 joints; the first action's gripper error.
+- object gain (frames before the first stage, the object at rest): d(last predicted joint target) /
+  d(object position), the object moved `object_eps` m along the table's x and y in the simulator and the
+  cameras re-rendered, the joint state kept. It asks whether the policy's reach follows the object it
+  sees: a policy that ignores its images (or reads the object only through the joint state, which
+  follows the expert's approach) has a gain near 0; rung 3b's MLP reads the object's position directly,
+  and its gain on the same frames (the expert and its DART noise are seeded) is the reference.
 - feedback gain: d(first predicted joint target) / d(joint state), by forward differences of `eps`
   rad per joint, once applied to the simulator (joint state, privileged vector and re-rendered
   cameras consistent: what closed loop feeds back) and once to the state input only (how much the
@@ -60,6 +66,7 @@ class ProbeConfig:
     seed: int = 100_000
     every: int = 5
     eps: float = 0.02
+    object_eps: float = 0.01
     dart_std: float = 0.01
     noise_scale: float = 1.0
     device: str = "cpu"
@@ -71,9 +78,10 @@ class ProbeConfig:
             raise ValueError(f"probe: policy={self.policy!r}; expected ckpt, bc or zero")
         if self.policy != "zero" and not self.ckpt:
             raise ValueError(f"probe: policy={self.policy} needs ckpt=PATH")
-        if self.episodes < 1 or self.every < 1 or self.eps <= 0 or self.dart_std < 0:
+        if self.episodes < 1 or self.every < 1 or self.eps <= 0 or self.object_eps <= 0 or self.dart_std < 0:
             raise ValueError(
-                f"probe: episodes={self.episodes}, every={self.every} must be >= 1, eps={self.eps} > 0, "
+                f"probe: episodes={self.episodes}, every={self.every} must be >= 1, eps={self.eps} and "
+                f"object_eps={self.object_eps} > 0, "
                 f"dart_std={self.dart_std} >= 0"
             )
         parse_tasks(self.tasks)
@@ -111,6 +119,21 @@ def _gains(env, policy, obs: dict, base: np.ndarray, eps: float, seed: int) -> t
     return sim, state_only
 
 
+def _object_gain(env, policy, base: np.ndarray, eps: float, seed: int) -> np.ndarray:
+    """(7, 2) Jacobian of the last predicted joint target on the object's table-plane position (rad / m)."""
+    import mujoco
+
+    jac = np.zeros((NUM_JOINTS, 2))
+    saved = env.data.qpos.copy()
+    for axis in range(2):
+        env.data.qpos[env.task.obj_qadr + axis] += eps
+        mujoco.mj_forward(env.model, env.data)
+        jac[:, axis] = (_predict(policy, env.observe(), seed)[-1, :NUM_JOINTS] - base[-1, :NUM_JOINTS]) / eps
+        env.data.qpos[:] = saved
+        mujoco.mj_forward(env.model, env.data)
+    return jac
+
+
 def probe_episode(env, policy, seed: int, cfg: ProbeConfig) -> dict:
     """One expert episode with the policy queried alongside; the raw arrays of the measurements."""
     from tau.sim.experts import ExpertConfig
@@ -119,7 +142,7 @@ def probe_episode(env, policy, seed: int, cfg: ProbeConfig) -> dict:
     obs = env.reset(seed)
     policy.bind(env, seed)
     expert = make_expert(env, ExpertConfig(dart_std=cfg.dart_std), seed)
-    q, labels, preds, gains = [], [], {}, []
+    q, labels, preds, gains, object_gains = [], [], {}, [], []
     info = {"success": False}
     for t in range(env.max_steps):
         label = expert.act()
@@ -127,6 +150,8 @@ def probe_episode(env, policy, seed: int, cfg: ProbeConfig) -> dict:
             chunk = _predict(policy, obs, seed + t)
             preds[t] = chunk
             gains.append(_gains(env, policy, obs, chunk, cfg.eps, seed + t))
+            if not env.stages[0]:  # before the grasp / pick: the object rests where the cameras show it
+                object_gains.append(_object_gain(env, policy, chunk, cfg.object_eps, seed + t))
         q.append(np.asarray(obs["state"][:NUM_JOINTS], np.float32))
         labels.append(np.asarray(label, np.float32))
         obs, info = env.step(expert.executed(label))
@@ -138,6 +163,7 @@ def probe_episode(env, policy, seed: int, cfg: ProbeConfig) -> dict:
         "labels": np.array(labels),
         "preds": preds,
         "gains": gains,
+        "object_gains": object_gains,
     }
 
 
@@ -174,6 +200,13 @@ def summarize_task(episodes: list[dict]) -> dict:
         "chunk_fit": chunk_fit,
         "gripper_err_rms": float(np.sqrt(np.mean(np.square(grip)))) if grip else None,
         "gain_frames": len(gains),
+    }
+    object_jac = np.array([g for ep in episodes for g in ep.get("object_gains", [])])  # (F, 7, 2)
+    out["object_gain"] = {
+        "frames": len(object_jac),
+        # RMS over frames of the Jacobian's Frobenius norm: rad of the last target per m of object motion
+        "norm_rms": float(np.sqrt(np.mean(np.sum(object_jac**2, axis=(1, 2))))) if len(object_jac) else None,
+        "mean": np.round(object_jac.mean(0), 4).tolist() if len(object_jac) else None,
     }
     for i, kind in enumerate(("sim", "state")):
         jac = np.array([g[i] for g in gains])  # (F, 7, 7)
@@ -226,9 +259,15 @@ def print_task(name: str, task: str, rec: dict) -> None:
     )
     print(
         f"{name} {task}: {rec['completed']}/{rec['episodes']} expert episodes completed; {cells}; "
-        f"gain sim {rec['gain_sim']['diag_mean']:.2f} state {rec['gain_state']['diag_mean']:.2f}",
+        f"gain sim {rec['gain_sim']['diag_mean']:.2f} state {rec['gain_state']['diag_mean']:.2f}; "
+        f"object gain {_object_cell(rec)} rad/m",
         flush=True,
     )
+
+
+def _object_cell(rec: dict) -> str:
+    gain = rec.get("object_gain") or {}  # probes written before the object gain have none
+    return "—" if gain.get("norm_rms") is None else f"{gain['norm_rms']:.2f}"
 
 
 def table(out: str | Path) -> str:
@@ -237,7 +276,16 @@ def table(out: str | Path) -> str:
 
     results = read_results(out, "probe.json", "python -m tau.sim.probe ckpt=...")
     ks = [str(k) for k in CHUNK_INDICES]
-    head = ["probe", "task", "expert done", *[f"err / lead k={k}" for k in ks], "gripper err", "gain sim", "gain state"]
+    head = [
+        "probe",
+        "task",
+        "expert done",
+        *[f"err / lead k={k}" for k in ks],
+        "gripper err",
+        "gain sim",
+        "gain state",
+        "object gain",
+    ]
     md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
         for task, rec in r["per_task"].items():
@@ -247,7 +295,17 @@ def table(out: str | Path) -> str:
             gains = [f"{rec[g]['diag_mean']:.2f}" for g in ("gain_sim", "gain_state")]
             md.append(
                 "| "
-                + " | ".join([r["name"], task, f"{rec['completed']} / {rec['episodes']}", *cells, grip, *gains])
+                + " | ".join(
+                    [
+                        r["name"],
+                        task,
+                        f"{rec['completed']} / {rec['episodes']}",
+                        *cells,
+                        grip,
+                        *gains,
+                        _object_cell(rec),
+                    ]
+                )
                 + " |"
             )
     return write_table(Path(out) / "probe.md", md, results)

@@ -73,6 +73,7 @@ def test_the_probe_command_measures_a_state_copying_policy(tmp_path):
         assert rec[kind]["offdiag_abs_mean"] < 1e-4
     fit = rec["chunk_fit"]["0"]  # H = 1: the first action only; it holds, so its error is the expert's lead
     assert fit["lead_policy_rms"] == 0.0 and fit["err_rms"] == pytest.approx(fit["lead_expert_rms"])
+    assert rec["object_gain"]["frames"] >= 1 and rec["object_gain"]["norm_rms"] == 0.0  # it never looks
     saved = json.loads((tmp_path / "zero" / "probe.json").read_text())
     assert saved["config"]["policy"] == "zero" and saved["provenance"]["command"].startswith("python -m tau.sim.probe")
 
@@ -83,5 +84,34 @@ def test_the_table_lists_every_probe_and_its_command(tmp_path):
     main(["policy=zero", "tasks=stamp_press", "episodes=1", "every=20", f"out={tmp_path}", "name=zero"])
     assert main(["table", f"out={tmp_path}"]) is None
     text = (tmp_path / "probe.md").read_text()
-    assert "| zero | stamp_press | 1 / 1 | 0.0" in text and "| 1.00 | 1.00 |" in text
+    assert "| zero | stamp_press | 1 / 1 | 0.0" in text and "| 1.00 | 1.00 | 0.00 |" in text
     assert "- zero: `python -m tau.sim.probe policy=zero" in text
+
+
+class _ReadsTheObject:
+    """A policy whose last joint targets are known linear functions of the object's table-plane position."""
+
+    def bind(self, env, seed):
+        self.env = env
+
+    def predict_action(self, obs):
+        x, y = self.env.task.obj_pose(self.env.data)[0][:2]
+        chunk = np.tile(np.r_[obs["state"][:7], 0.0], (10, 1))
+        chunk[:, 0] += 2.0 * x
+        chunk[:, 1] -= 3.0 * y
+        return chunk
+
+
+def test_the_object_gain_is_the_reach_per_metre_of_object_motion():
+    from tau.sim.probe import ProbeConfig, build_for_task, probe_episode, summarize_task
+
+    env, _ = build_for_task("zero", "", "stamp_press")
+    cfg = ProbeConfig(policy="zero", tasks="stamp_press", episodes=1, every=20)
+    episode = probe_episode(env, _ReadsTheObject(), 100_000, cfg)
+    env.close()
+    rec = summarize_task([episode])["object_gain"]
+    expected = np.zeros((7, 2))
+    expected[0, 0], expected[1, 1] = 2.0, -3.0
+    assert rec["frames"] >= 1
+    np.testing.assert_allclose(rec["mean"], expected, atol=1e-3)
+    assert rec["norm_rms"] == pytest.approx(np.sqrt(13.0), abs=1e-3)
