@@ -39,6 +39,12 @@ def cnn_channels(spec: SiglipSpec) -> list[int]:
     return [max(spec.width >> (n - 1 - i), 1) for i in range(n)]
 
 
+def cnn_stages(spec: SiglipSpec) -> list[tuple[int, int]]:
+    """(in, out) channels of each stride-2 convolution, from the 3 RGB channels."""
+    channels = cnn_channels(spec)
+    return list(zip([3, *channels[:-1]], channels, strict=True))
+
+
 def groups(channels: int) -> int:
     return next(g for g in range(min(MAX_GROUPS, channels), 0, -1) if channels % g == 0)
 
@@ -75,8 +81,7 @@ class CnnEmbeddings(nn.Module):
 
     def __init__(self, spec: SiglipSpec, image_size: int) -> None:
         super().__init__()
-        channels = cnn_channels(spec)
-        self.down = nn.ModuleList(DownStage(c_in, c) for c_in, c in zip([3, *channels[:-1]], channels, strict=True))
+        self.down = nn.ModuleList(DownStage(c_in, c) for c_in, c in cnn_stages(spec))
         self.grid = image_size // spec.patch_size
         self.position_embedding = nn.Embedding(self.grid * self.grid, spec.width)
 
@@ -120,10 +125,6 @@ class CnnVisionTower(nn.Module):
         self.vision_model = CnnTransformerLike(spec, image_size)
         self.patch_size = spec.patch_size
         self.gradient_checkpointing = False  # accepted for the tower's interface; convs are not checkpointed
-
-    @property
-    def width(self) -> int:
-        return self.vision_model.post_layernorm.normalized_shape[0]
 
     def forward(self, pixel_values: torch.Tensor, interpolate_pos_encoding: bool = False) -> torch.Tensor:
         if pixel_values.ndim != 4 or pixel_values.shape[1] != 3:

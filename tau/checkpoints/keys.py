@@ -21,6 +21,7 @@ A = max_action_dim, N_pos image positions, p patch size.
 
 from __future__ import annotations
 
+from tau.backbone.cnn import cnn_stages
 from tau.backbone.config import GemmaSpec, Pi05Config
 from tau.checkpoints.errors import KeyTableError
 
@@ -67,13 +68,9 @@ def _vision(config: Pi05Config) -> dict[str, Shape]:
 
 def _cnn_vision(config: Pi05Config) -> dict[str, Shape]:
     """The conv tower's tensors (`tau/backbone/cnn.py`, ours): stride-2 stages, residual blocks, positions."""
-    from tau.backbone.cnn import cnn_channels
-
     w = config.vision.width
     keys: dict[str, Shape] = {}
-    for i, (c_in, c) in enumerate(
-        zip([3, *cnn_channels(config.vision)[:-1]], cnn_channels(config.vision), strict=True)
-    ):
+    for i, (c_in, c) in enumerate(cnn_stages(config.vision)):
         stage = f"embeddings.down.{i}."
         keys |= {f"{stage}conv.weight": (c, c_in, 3, 3), f"{stage}conv.bias": (c,)}
         keys |= {f"{stage}norm.weight": (c,), f"{stage}norm.bias": (c,)}

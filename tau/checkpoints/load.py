@@ -299,10 +299,7 @@ def _infer_vision(path, entries, side: dict, vision_num_heads: int | None) -> tu
     if side.get("vision_tower", "siglip") != "siglip":
         return _sidecar_vision(path, entries, side)
     width, _, patch, _ = _shape(entries, VISION + "embeddings.patch_embedding.weight", path)
-    positions = _shape(entries, VISION + "embeddings.position_embedding.weight", path)[0]
-    side_len = math.isqrt(positions)
-    if side_len * side_len != positions:
-        raise ShapeMismatchError(f"{path}: {positions} vision positions are not a square grid of patches")
+    side_len = _grid_side(path, entries)
     depth = 1 + max((int(m.group(1)) for k in entries if (m := _LAYER.match(k))), default=-1)
     if depth == 0:
         raise MissingKeysError(f"{path}: no {VISION}encoder.layers.* tensors")
@@ -323,11 +320,16 @@ def _infer_vision(path, entries, side: dict, vision_num_heads: int | None) -> tu
 def _sidecar_vision(path, entries, side: dict) -> tuple[SiglipSpec, int]:
     """A τ checkpoint's conv tower (`vision_tower="cnn"`): its spec is the sidecar's, its grid the tensors'."""
     spec = SiglipSpec(**side["vision"])
+    return spec, _grid_side(path, entries) * spec.patch_size
+
+
+def _grid_side(path, entries) -> int:
+    """Patches per side of the vision tower's square token grid, from its position table."""
     positions = _shape(entries, VISION + "embeddings.position_embedding.weight", path)[0]
     side_len = math.isqrt(positions)
     if side_len * side_len != positions:
         raise ShapeMismatchError(f"{path}: {positions} vision positions are not a square grid of patches")
-    return spec, side_len * spec.patch_size
+    return side_len
 
 
 def _conventions(layout, arch, meta: CheckpointMeta, sidecar, stats, config: Pi05Config) -> Conventions:
