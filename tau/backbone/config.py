@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 ATTN_IMPLEMENTATIONS = ("sdpa", "eager")
 TOKENIZERS = ("byte", "sentencepiece")
 ARCHS = ("pi05", "pi0")
-STATE_ENCODINGS = ("text", "continuous", "suffix")  # "suffix" is π0's and only π0's
+STATE_ENCODINGS = ("text", "continuous", "suffix", "none")  # "suffix" is π0's and only π0's; "none" is ours
 VISION_TOWERS = ("siglip", "cnn")  # "cnn" is ours, a CPU-scale analysis lever (tau/backbone/cnn.py)
 BYTE_VOCAB_SIZE = 259  # 256 bytes + pad, bos, eos (see tokenizer.ByteTokenizer)
 
@@ -192,6 +192,8 @@ class Pi05Config:
             to "continuous"; `pi05` (pretrained Gemma) keeps "text". See the README, "Learnability".
             "suffix" = π0: the prompt is the task alone and `state_proj(state)` is the first suffix
             token (required by, and only valid with, arch="pi0").
+            "none" (ours, an ablation of the CPU-scale ladder): the prompt is the task alone and the
+            policy never reads the robot state; it must infer the arm's pose from the images.
         action_dim: real action (and state) dims of the robot.
         max_action_dim: padded action/state width the model sees (32 in the reference).
         action_horizon: actions per chunk (reference 50; our 10 Hz data uses 10).
@@ -279,7 +281,7 @@ class Pi05Config:
         if (self.arch == "pi0") != (self.state_encoding == "suffix"):
             raise ValueError(
                 f"Pi05Config.state_encoding={self.state_encoding!r} with arch={self.arch!r}: π0 puts the state in "
-                "the suffix (state_encoding='suffix'), π0.5 never does ('text' or 'continuous')"
+                "the suffix (state_encoding='suffix'), π0.5 never does ('text', 'continuous' or 'none')"
             )
         if self.init_conventions not in INIT_CONVENTIONS:
             raise ValueError(

@@ -7,7 +7,8 @@ with `pi05=True`; github.com/Physical-Intelligence/openpi):
   tactile tokens) come after the language tokens, ar = 0, not scaled.
 - π0.5 suffix = `action_in_proj(x_t)` only (the state is in the prompt), ar = [1] + [0]*(H-1);
   with `state_encoding="continuous"` (tiny/small) the prompt has no state and one prefix token
-  `state_proj(state padded to A)` follows the language tokens (ar = 0, not scaled);
+  `state_proj(state padded to A)` follows the language tokens (ar = 0, not scaled); with
+  `state_encoding="none"` (ours, an ablation) the prompt has no state and no state token either;
   the time enters through `cond = silu(time_mlp_out(silu(time_mlp_in(sincos(t)))))` which drives
   every adaRMSNorm of the expert; `v_t = action_out_proj(expert output)`.
 - Flow matching and Euler sampling per `flow.py`; the prefix is run once into a KV cache and
@@ -95,7 +96,7 @@ def build_prompt_tokenizer(config: Pi05Config) -> PromptTokenizer:
     if text.vocab_size > config.vocab_size:
         raise ValueError(f"tokenizer has {text.vocab_size} ids but Pi05Config.vocab_size={config.vocab_size}")
     pad_to = config.max_action_dim if config.pad_state_in_prompt else None
-    style = {"text": "pi05", "continuous": "task", "suffix": "pi0"}[config.state_encoding]
+    style = {"text": "pi05", "continuous": "task", "suffix": "pi0", "none": "task"}[config.state_encoding]
     return PromptTokenizer(text, config.max_token_len, pad_state_to=pad_to, style=style)
 
 

@@ -46,7 +46,8 @@ CONFIG_FIELDS = (
 class Conventions:
     """Args:
     loss_over_padded_dims: the loss averages all max_action_dim dims and sampling integrates them all.
-    state_encoding: "text" (π0.5 bins in the prompt), "continuous" (τ's prefix token), "suffix" (π0).
+    state_encoding: "text" (π0.5 bins in the prompt), "continuous" (τ's prefix token), "suffix" (π0),
+        "none" (no state input; an ablation).
     pad_state_in_prompt: the state is padded to max_action_dim before it is discretized (LeRobot).
     max_token_len: prompt length.
     action_dim: the robot's real action (and state) dims.

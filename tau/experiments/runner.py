@@ -214,6 +214,7 @@ def eval_command(
         "tasks=[" + ",".join(study.tasks) + "]",
         f"trials={cfg.n_trials * (study.trials_factor if variant != 'nominal' else 1)}",
         *scale.eval,
+        *row.eval_overrides,
         f"out={out}",
         f"hydra.sweep.dir={row_dir(cfg, study, row)}/eval_{tag}",
         "hydra.sweep.subdir=${hydra.job.num}",

@@ -32,6 +32,7 @@ class Row:
     requires: str | None = None
     eval_steps: tuple[int, ...] = ()  # earlier checkpoints (step_XXXXXX) also evaluated (nominal): success vs step
     base: str = "pi05_base"
+    eval_overrides: tuple[str, ...] = ()  # eval.py overrides of every evaluation (e.g. the env it is scored in)
 
 
 @dataclass(frozen=True)
@@ -265,6 +266,21 @@ LADDER = Study(
             "pi05_dart_lr3e-3_state_noise0.2",
             "4: π0.5 (vision) at peak lr 3e-3, state noise 0.2 rad in training, DART demonstrations",
             ("ablation=no_tactile", "optim.lr=3e-3", "data.state_noise_std=0.2", DART),
+        ),
+        # tau.sim.probe: the vision rows' reach hardly follows the object (object gain 0.3-19 % of the MLP's).
+        # Two levers that make the object's position matter to the loss: no joint state to read the approach
+        # from (Pi05Config.state_encoding=none), and demonstrations under the wider placement (evaluated under
+        # the paper's moderate randomization, as every row)
+        Row(
+            "pi05_dart_lr3e-3_no_state",
+            "4: π0.5 (vision) without the joint state, peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "backbone.state_encoding=none", "optim.lr=3e-3", DART),
+        ),
+        Row(
+            "pi05_dart_lr3e-3_wide",
+            "4: π0.5 (vision) on demonstrations under wide placement, peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "data.generator.randomization=wide", "optim.lr=3e-3", DART),
+            eval_overrides=("randomization=moderate",),
         ),
         Row(
             "pi05_cnn",

@@ -123,6 +123,24 @@ def test_state_reaches_the_prefix_in_both_encodings(tiny_config):
         assert n_prefix == 2 * model.config.num_image_tokens + model.config.max_token_len + extra
 
 
+def test_no_state_encoding_never_reads_the_state(tiny_config):
+    """none (an ablation): the loss is the same whatever the state, with no state key at all, and the prefix
+    is the images and the task-only prompt (no state token, no state_proj)."""
+    noise, time = torch.randn(2, tiny_config.action_horizon, 32), torch.tensor([0.4, 0.7])
+    torch.manual_seed(0)
+    model = randomize_modulation(Pi05Model(dataclasses.replace(tiny_config, state_encoding="none")).eval())
+    assert not hasattr(model, "state_proj") and "state_proj" not in model.head_modules()
+    obs, actions = make_obs(model, 2), make_actions(model, 2)
+    base = model.compute_loss(obs, actions, noise=noise, time=time)
+    moved = model.observation(obs["images"], obs["image_masks"], TASKS[:2], obs["state"] * -0.5 + 0.3)
+    torch.testing.assert_close(model.compute_loss(moved, actions, noise=noise, time=time), base, atol=0, rtol=0)
+    del moved["state"]
+    torch.testing.assert_close(model.compute_loss(moved, actions, noise=noise, time=time), base, atol=0, rtol=0)
+    assert model.embed_prefix(obs).embs.shape[1] == 2 * model.config.num_image_tokens + model.config.max_token_len
+    moved["images"] = [-obs["images"][0], obs["images"][1]]  # the images still matter
+    assert not torch.allclose(model.compute_loss(moved, actions, noise=noise, time=time), base)
+
+
 def test_continuous_state_needs_the_state_key(tiny_model):
     obs = make_obs(tiny_model, 2)
     del obs["state"]

@@ -64,10 +64,13 @@ def test_save_checkpoint_writes_loadable_openpi_and_lerobot_layouts(tmp_path, ar
         assert all(torch.equal(x, y) for x, y in zip(outputs(model), outputs(source)))
 
 
-def test_continuous_state_models_have_no_openpi_equivalent(tmp_path):
-    model = tiny_model("pi05", state_encoding="continuous", max_token_len=64)
-    with pytest.raises(LayoutError, match="continuous"):
-        save_checkpoint(model, tmp_path / "x", "openpi")
+@pytest.mark.parametrize("encoding", ["continuous", "none"])
+def test_state_encodings_of_ours_have_no_openpi_equivalent(tmp_path, encoding):
+    model = tiny_model("pi05", state_encoding=encoding, max_token_len=64)
+    for layout in ("openpi", "lerobot"):
+        with pytest.raises(LayoutError, match=f"state_encoding='{encoding}'"):
+            save_checkpoint(model, tmp_path / layout, layout)
+        assert not (tmp_path / layout).exists()
 
 
 def test_existing_output_is_never_overwritten(openpi_dir, tmp_path):

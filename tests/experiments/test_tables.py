@@ -7,7 +7,7 @@ import pytest
 
 from tau.experiments.runner import RunConfig, ensure_base, eval_command, train_command, training_done
 from tau.experiments.stats import average_rate, combine, wilson_interval
-from tau.experiments.studies import GENERALIZATION, STUDIES, TABLE1, TABLE2, Study
+from tau.experiments.studies import GENERALIZATION, LADDER, STUDIES, TABLE1, TABLE2, Study
 from tau.experiments.tables import build_table, markdown, stage_counts, table_csv, write_tables
 
 
@@ -138,6 +138,15 @@ def test_commands_are_hydra_multiruns_with_fixed_directories(tmp_path):
     assert f"ckpt={runs[0]},{runs[1]}" in ev and "trials=40" in ev and "out=${ckpt}/eval/distractors" in ev
     assert "tasks=[usb_insertion,whiteboard_erasing]" in ev
     assert "trials=20" in eval_command(cfg, GENERALIZATION, row, runs, "nominal")
+    assert not any(o.startswith("randomization=") for o in ev)  # the env of the policy's training data
+
+
+def test_a_row_trained_under_wide_placement_is_scored_under_moderate(tmp_path):
+    (row,) = [r for r in LADDER.rows if r.name == "pi05_dart_lr3e-3_wide"]
+    cfg = RunConfig(scale="cpu", runs=str(tmp_path))
+    assert "data.generator.randomization=wide" in train_command(cfg, LADDER, row, [0], base=None)
+    ev = eval_command(cfg, LADDER, row, [tmp_path / "seed0"], "nominal")
+    assert ev.index("randomization=moderate") > ev.index("workers=2")  # after the scale's own eval overrides
 
 
 def test_the_pi0_row_has_pi0_s_backbone_and_its_own_base(tmp_path):
