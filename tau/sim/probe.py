@@ -56,6 +56,7 @@ class ProbeConfig:
     every: query the policy every this many control steps. eps: the joint perturbation (rad).
     dart_std: the expert's execution noise while it drives (the recipe's DART rows: 0.01).
     noise_scale: a flow policy's starting noise, as eval.py's (0: the deterministic sample).
+    randomization: the env's placement ranges, as eval.py's ("" = the policy's training data's).
     name, out: results go to <out>/<name>/probe.json.
     """
 
@@ -69,6 +70,7 @@ class ProbeConfig:
     object_eps: float = 0.01
     dart_std: float = 0.01
     noise_scale: float = 1.0
+    randomization: str = ""
     device: str = "cpu"
     name: str = "probe"
     out: str = "results/sim/ladder/probe"
@@ -220,12 +222,24 @@ def summarize_task(episodes: list[dict]) -> dict:
     return out
 
 
-def build_for_task(policy: str, ckpt: str, task: str, device: str = "cpu", noise_scale: float = 1.0):
-    """(env, policy) for one task, as eval.py builds them (the policy's cameras, resolution and training env)."""
+def build_for_task(
+    policy: str, ckpt: str, task: str, device: str = "cpu", noise_scale: float = 1.0, randomization: str = ""
+):
+    """(env, policy) for one task, as eval.py builds them (the policy's cameras, resolution and training env,
+    unless `randomization` names another)."""
     from tau.sim.evaluate import EvalConfig, build_policy, make_env, resolve
 
     ecfg = resolve(
-        EvalConfig(policy=policy, ckpt=ckpt, tasks=task, workers=0, videos=0, device=device, noise_scale=noise_scale)
+        EvalConfig(
+            policy=policy,
+            ckpt=ckpt,
+            tasks=task,
+            workers=0,
+            videos=0,
+            device=device,
+            noise_scale=noise_scale,
+            randomization=randomization,
+        )
     )
     built = build_policy(ecfg)
     return make_env(ecfg, built, task), built
@@ -237,7 +251,7 @@ def run(cfg: ProbeConfig, command: str | None = None) -> dict:
     t0, prov = time.time(), provenance(command)
     per_task = {}
     for task in parse_tasks(cfg.tasks):
-        env, policy = build_for_task(cfg.policy, cfg.ckpt, task, cfg.device, cfg.noise_scale)
+        env, policy = build_for_task(cfg.policy, cfg.ckpt, task, cfg.device, cfg.noise_scale, cfg.randomization)
         episodes = [probe_episode(env, policy, cfg.seed + i, cfg) for i in range(cfg.episodes)]
         env.close()
         per_task[task] = summarize_task(episodes)

@@ -115,3 +115,15 @@ def test_the_object_gain_is_the_reach_per_metre_of_object_motion():
     assert rec["frames"] >= 1
     np.testing.assert_allclose(rec["mean"], expected, atol=1e-3)
     assert rec["norm_rms"] == pytest.approx(np.sqrt(13.0), abs=1e-3)
+
+
+def test_the_probe_scores_in_the_env_it_is_told():
+    """randomization= (a row trained under wide placement is probed under the paper's moderate): the env it
+    builds has those ranges, and the default is the policy's training env (the env default for `zero`)."""
+    from tau.sim.probe import build_for_task
+
+    env, _ = build_for_task("zero", "", "stamp_press", randomization="moderate")
+    default, _ = build_for_task("zero", "", "stamp_press")
+    assert env.cfg.randomization == "moderate" and default.cfg.randomization == "wide"
+    env.close()
+    default.close()
