@@ -276,6 +276,13 @@ LADDER = Study(
             "4: π0.5 (vision) without the joint state, peak lr 3e-3, DART demonstrations",
             ("ablation=no_tactile", "backbone.state_encoding=none", "optim.lr=3e-3", DART),
         ),
+        # without the state, an absolute joint target must be read from the images to a few hundredths of a rad;
+        # a delta target only says where to move (the processor adds the measured state back at inference)
+        Row(
+            "pi05_dart_lr3e-3_no_state_delta",
+            "4: π0.5 (vision) without the joint state, delta joint actions, peak lr 3e-3, DART demonstrations",
+            ("ablation=no_tactile", "backbone.state_encoding=none", "data.action_mode=delta", "optim.lr=3e-3", DART),
+        ),
         Row(
             "pi05_dart_lr3e-3_wide",
             "4: π0.5 (vision) on demonstrations under wide placement, peak lr 3e-3, DART demonstrations",
