@@ -60,7 +60,14 @@ for _ in range(2):
     opt.zero_grad(set_to_none=False)
     loss.backward()
     opt.step()
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+def peak_rss():
+    # VmHWM: the peak of this address space. ru_maxrss also keeps the peak of the process that forked this one
+    # (Linux carries it across exec), so under a large parent (a long pytest session) it measured the parent.
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # no /proc (macOS: bytes there, KiB here)
+peak = peak_rss()
 print(json.dumps({"base_rss": base, "peak_rss": peak}))
 """
 
