@@ -120,8 +120,8 @@ def _check_exportable(config, layout: str) -> None:
             f"vision_tower={config.vision_tower!r} (the CPU-scale conv tower) has no equivalent in the {layout} "
             "layout: openpi and LeRobot π0.5 read images through SigLIP"
         )
-    if config.state_encoding in ("continuous", "none") and layout in ("openpi", "lerobot"):
-        how = {"continuous": "a state_proj prefix token", "none": "no state input"}[config.state_encoding]
+    how = {"continuous": "a state_proj prefix token", "none": "no state input"}.get(config.state_encoding)
+    if how and layout in ("openpi", "lerobot"):
         raise LayoutError(
             f"state_encoding={config.state_encoding!r} ({how}) has no equivalent in the {layout} layout: "
             "openpi and LeRobot π0.5 read the state from the prompt (state_encoding='text')"
