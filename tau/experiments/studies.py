@@ -364,6 +364,20 @@ LADDER = Study(
                 DART,
             ),
         ),
+        # the bottleneck at the batch that lifted the privileged head's first stages to 85-100 % (batch 32)
+        Row(
+            "pi05_dart_b32_lr3e-3_object_tokens_aux10",
+            "4/6: π0.5 (vision) reading its predicted object state as 4 prefix tokens (object_aux λ = 10), batch 32, "
+            "peak lr 3e-3, DART demonstrations",
+            (
+                "ablation=no_tactile",
+                "model.object_aux=10.0",
+                "model.object_tokens=4",
+                "data.batch_size=32",
+                "optim.lr=3e-3",
+                DART,
+            ),
+        ),
         # rung 6 for vision: 5x the recipe's steps (~3 passes over the DART set against 0.6); the paper trains
         # 30,000 steps, beyond a 2-core session (τ-Wrist trains at half π0.5's step rate here)
         Row(
