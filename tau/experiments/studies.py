@@ -378,6 +378,21 @@ LADDER = Study(
                 DART,
             ),
         ),
+        # the same with the convolutional tower, whose tokens at initialization locate the object best (13 mm)
+        Row(
+            "pi05_dart_b32_lr3e-3_cnn_object_tokens_aux10",
+            "4/6: π0.5 (vision), a convolutional tower reading its predicted object state as 4 prefix tokens "
+            "(object_aux λ = 10), batch 32, peak lr 3e-3, DART demonstrations",
+            (
+                "ablation=no_tactile",
+                "backbone.vision_tower=cnn",
+                "model.object_aux=10.0",
+                "model.object_tokens=4",
+                "data.batch_size=32",
+                "optim.lr=3e-3",
+                DART,
+            ),
+        ),
         # rung 6 for vision: 5x the recipe's steps (~3 passes over the DART set against 0.6); the paper trains
         # 30,000 steps, beyond a 2-core session (τ-Wrist trains at half π0.5's step rate here)
         Row(
