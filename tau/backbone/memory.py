@@ -22,6 +22,7 @@ Legend: B batch size.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import torch
@@ -180,21 +181,24 @@ def _trace_saved_bytes(
     device = next(model.parameters()).device
     obs, actions, extra = _dummy_batch(cfg, num_images, extra_prefix_tokens, batch_size, device)
     param_storages = {_storage_key(p) for p in model.parameters()}
-    seen: dict[int, int] = {}
+    packed: list[weakref.ref] = []
 
     def pack(t: torch.Tensor):
-        key = _storage_key(t)
-        if key not in param_storages:
-            seen[key] = t.untyped_storage().nbytes()
+        packed.append(weakref.ref(t))
         return t
 
     with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
         if vision_only:
-            for image in obs["images"]:
-                model.vision_features(image)
+            outputs = [model.vision_features(image) for image in obs["images"]]
         else:
-            model.compute_loss(obs, actions, extra_prefix=extra)
-    return sum(seen.values())
+            outputs = model.compute_loss(obs, actions, extra_prefix=extra)
+    # Counted while `outputs` holds the graph: a tensor saved by a part of the forward whose graph is already
+    # freed is not held for backward, and a storage is keyed by its address only while it is alive (a freed
+    # one's address is reused, which made the count depend on the allocator's history).
+    alive = (ref() for ref in packed)
+    saved = {_storage_key(t): t.untyped_storage().nbytes() for t in alive if t is not None}
+    del outputs
+    return sum(nbytes for key, nbytes in saved.items() if key not in param_storages)
 
 
 def _storage_key(t: torch.Tensor) -> int:

@@ -43,6 +43,31 @@ def test_meta_trace_matches_the_real_saved_tensors():
     loss.backward()  # what was traced is a trainable graph
 
 
+class _DiscardedBranch(torch.nn.Module):
+    """compute_loss saves x (64 floats) for w * x, and computes a branch it discards (sin saves its input)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.config = Pi05Config.from_size("tiny")
+        self.w = torch.nn.Parameter(torch.ones(64))
+
+    def compute_loss(self, obs, actions, extra_prefix=None):
+        x = obs["state"].new_ones(64) * 2
+        (x.exp() * self.w).sin()  # graph freed before the loss: its saved tensors are not held for backward
+        return (self.w * x).sum()
+
+
+def test_the_trace_counts_what_backward_holds_whatever_the_allocator_did():
+    """Storages are keyed by address only while alive: the count neither includes a freed branch's saved
+    tensors nor changes with what was allocated and freed before (it did, by up to 0.4 MiB on tiny)."""
+    assert saved_activation_bytes(_DiscardedBranch(), num_images=1) == 64 * 4  # x only; w is a parameter
+    cfg = Pi05Config.from_size("tiny")
+    first = estimate_training_memory(cfg, batch_size=8, num_images=2).activations_bytes
+    churn = [torch.empty(7 * i + 3, device="meta") for i in range(300)]
+    del churn[::2]
+    assert estimate_training_memory(cfg, batch_size=8, num_images=2).activations_bytes == first
+
+
 def test_estimate_against_a_measured_small_run():
     """Loose sanity only: the growth of peak RSS over one run's steps vs estimated grads + AdamW + activations."""
     spec = importlib.util.spec_from_file_location("memory_benchmark", REPO / "benchmarks" / "memory.py")
