@@ -130,6 +130,8 @@ GENERALIZATION = Study(
 # DART execution noise of the ladder's recovery-data rows (rad; ours: rung 3b, `python -m tau.sim.bc`, measured
 # it, results/sim/ladder/notes.md)
 DART = "data.generator.dart_std=0.01"
+# the perception bottleneck (object_aux λ = 10, 4 object tokens) at batch 32 and peak lr 3e-3, DART demonstrations
+BOTTLENECK_B32 = ("model.object_aux=10.0", "model.object_tokens=4", "data.batch_size=32", "optim.lr=3e-3", DART)
 
 # The learnability ladder's trained rungs (issue 14; rungs 1-2, the experts and the replay, are
 # `python -m tau.sim.ladder`): each row changes one lever of the recipe, trained from scratch, one seed.
@@ -369,29 +371,14 @@ LADDER = Study(
             "pi05_dart_b32_lr3e-3_object_tokens_aux10",
             "4/6: π0.5 (vision) reading its predicted object state as 4 prefix tokens (object_aux λ = 10), batch 32, "
             "peak lr 3e-3, DART demonstrations",
-            (
-                "ablation=no_tactile",
-                "model.object_aux=10.0",
-                "model.object_tokens=4",
-                "data.batch_size=32",
-                "optim.lr=3e-3",
-                DART,
-            ),
+            ("ablation=no_tactile", *BOTTLENECK_B32),
         ),
         # the same with the convolutional tower, whose tokens at initialization locate the object best (13 mm)
         Row(
             "pi05_dart_b32_lr3e-3_cnn_object_tokens_aux10",
             "4/6: π0.5 (vision), a convolutional tower reading its predicted object state as 4 prefix tokens "
             "(object_aux λ = 10), batch 32, peak lr 3e-3, DART demonstrations",
-            (
-                "ablation=no_tactile",
-                "backbone.vision_tower=cnn",
-                "model.object_aux=10.0",
-                "model.object_tokens=4",
-                "data.batch_size=32",
-                "optim.lr=3e-3",
-                DART,
-            ),
+            ("ablation=no_tactile", "backbone.vision_tower=cnn", *BOTTLENECK_B32),
         ),
         # rung 6 for vision: 5x the recipe's steps (~3 passes over the DART set against 0.6); the paper trains
         # 30,000 steps, beyond a 2-core session (τ-Wrist trains at half π0.5's step rate here)
