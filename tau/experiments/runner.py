@@ -125,9 +125,22 @@ def eval_done(run: Path, variant: str, step: int | None = None) -> bool:
 
 
 def _comparable(overrides: list[str]) -> list[str]:
-    """A training job's overrides without its seed and resume flag, and with a base named only as present."""
+    """A training job's overrides without its seed and resume flag, with a base named only as present and
+    each value as Hydra parses it (a multirun job's overrides.yaml re-renders `optim.lr=3e-3` as
+    `optim.lr=0.003` and `true` as `True`)."""
     keep = [o for o in overrides if not o.startswith(("seed=", "ckpt_path="))]
-    return sorted("backbone.init=<base>" if o.startswith("backbone.init=") else o for o in keep)
+    return sorted("backbone.init=<base>" if o.startswith("backbone.init=") else _canonical(o) for o in keep)
+
+
+def _canonical(override: str) -> str:
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    try:
+        parsed = OverridesParser.create().parse_override(override)
+    except HydraException:
+        return override
+    return f"{parsed.get_key_element()}={parsed.value()!r}"
 
 
 def recorded_seed(cfg: RunConfig, study: Study, row: Row, seed: int) -> bool:

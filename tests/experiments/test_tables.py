@@ -256,6 +256,29 @@ def test_seeds_recorded_in_the_results_are_kept_and_only_new_seeds_run(tmp_path,
         run_study(TABLE1, RunConfig(**{**cfg.__dict__, "results": str(other), "runs": str(tmp_path / "r2")}))
 
 
+def test_a_record_whose_numbers_hydra_respelled_is_kept_and_another_value_refused(tmp_path):
+    """A multirun job records `optim.lr=3e-3` as `optim.lr=0.003`: the same number, so the seed is kept."""
+    from tau.experiments.runner import run_study, train_overrides
+
+    (row,) = [r for r in LADDER.rows if r.name == "pi05_dart_b32_lr3e-3_cnn_object_tokens_aux10"]
+    cfg = RunConfig(seeds=1, rows=row.name, runs=str(tmp_path / "runs"), dry_run=True)
+    respelled = [o.replace("optim.lr=3e-3", "optim.lr=0.003") for o in train_overrides(cfg, LADDER, row, None)]
+    assert respelled != train_overrides(cfg, LADDER, row, None)
+    _record(tmp_path / "same", LADDER, row, 0, respelled)
+    same = RunConfig(**{**cfg.__dict__, "results": str(tmp_path / "same")})
+    assert run_study(LADDER, same)["recorded_seeds"] == {row.name: [0]}
+    _record(tmp_path / "other", LADDER, row, 0, [o.replace("optim.lr=0.003", "optim.lr=0.001") for o in respelled])
+    with pytest.raises(ValueError, match=r"records seed 0 of ladder/"):
+        run_study(LADDER, RunConfig(**{**cfg.__dict__, "results": str(tmp_path / "other")}))
+
+
+def test_overrides_compare_as_hydra_parses_them():
+    from tau.experiments.runner import _comparable
+
+    assert _comparable(["a.b=true", "x=[p, q]", "lr=3e-3"]) == _comparable(["a.b=True", "x=[p,q]", "lr=0.003"])
+    assert _comparable(["lr=3e-3"]) != _comparable(["lr=3e-4"]) and _comparable(["m=cnn"]) != _comparable(["m=vit"])
+
+
 def test_a_study_recorded_at_every_seed_trains_no_base(tmp_path, capsys):
     from tau.experiments.runner import run_study, train_overrides
 
